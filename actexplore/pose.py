@@ -1,0 +1,40 @@
+"""SE(3) helpers: poses are (4, 4) float arrays (metres), quaternions are (w, x, y, z)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) pose from a (3, 3) rotation matrix and a translation in metres."""
+    pose = np.eye(4)
+    if rotation is not None:
+        pose[:3, :3] = rotation
+    pose[:3, 3] = translation
+    return pose
+
+
+def axis_rotation(axis: int, angle: float) -> np.ndarray:
+    """(3, 3) rotation by `angle` radians about coordinate axis 0, 1 or 2."""
+    vec = np.zeros(3)
+    vec[axis] = angle
+    return Rotation.from_rotvec(vec).as_matrix()
+
+
+def quaternion(pose: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (w, x, y, z) of a pose's rotation, with w >= 0."""
+    x, y, z, w = Rotation.from_matrix(pose[:3, :3]).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if w < 0 else q
+
+
+def rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Angle in radians between unit quaternions: arccos(min(1, 2<q1,q2>^2 - 1)); broadcasts over rows."""
+    dot = np.sum(np.asarray(q1) * np.asarray(q2), axis=-1)
+    return np.arccos(np.clip(2 * dot * dot - 1, -1.0, 1.0))
+
+
+def pose_vector(pose: np.ndarray) -> np.ndarray:
+    """(7,) position (m) and quaternion (w, x, y, z) of a pose."""
+    return np.concatenate([pose[:3, 3], quaternion(pose)])

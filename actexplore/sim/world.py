@@ -1,0 +1,114 @@
+"""Worlds own physical truth and answer pose commands with Readings.
+
+`SimWorld` knows the mesh: gel depth by raycasting, compliant contact, and the housing
+checked against the object with PyBullet. The hardware World (UR10 + DIGIT) implements the
+same small interface, so everything above a World is shared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pybullet
+from scipy.spatial.transform import Rotation
+
+from actexplore.objects import ObjectSpec
+from actexplore.sim.sensor import COLS, HOUSING, ROWS, Z_RANGE, GelSensor
+
+HOUSING_CORNERS = np.array([[x, y, z] for x in HOUSING[:, 0] for y in HOUSING[:, 1] for z in HOUSING[:, 2]])
+SENSOR_SIZE = HOUSING[1] - HOUSING[0]  # m, (x, y, z) extent of the finger
+PENETRATION_TOLERANCE = 0.0005  # m: housing penetration deeper than this is a collision
+
+
+@dataclass
+class Reading:
+    """What a World reports after a pose command.
+
+    pose: (4, 4) sensor-to-world pose actually reached, m. depth: (80, 60) gel indentation, m.
+    points: (N, 3) world-frame surface points under the contact pixels. contact_area: share of
+    gel pixels in contact, 0..1. refused: the move was refused and the sensor stayed where it was.
+    """
+
+    pose: np.ndarray
+    depth: np.ndarray
+    points: np.ndarray
+    contact_area: float
+    refused: bool = False
+
+
+class World(Protocol):
+    """A place where a tactile sensor can be moved: the simulation or a robot."""
+
+    bounds: np.ndarray  # (2, 3) axis-aligned box of the object, m
+    ground_truth: ObjectSpec | None
+
+    def move_to(self, pose: np.ndarray) -> Reading:
+        """Command a sensor pose; returns the reading at the pose reached."""
+
+    def close(self) -> None:
+        """Release the world's resources."""
+
+
+class SimWorld:
+    """A fixed mesh object touched by a kinematic, compliant gel sensor."""
+
+    def __init__(self, obj: ObjectSpec):
+        self.ground_truth = obj
+        self.bounds = obj.bounds
+        self.sensor = GelSensor(obj.mesh)
+        self._client = pybullet.connect(pybullet.DIRECT)
+        mesh_shape = pybullet.createCollisionShape(
+            pybullet.GEOM_MESH,
+            vertices=obj.mesh.vertices.tolist(),
+            indices=obj.mesh.faces.ravel().tolist(),
+            flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH,
+            physicsClientId=self._client,
+        )
+        self._object = pybullet.createMultiBody(0, mesh_shape, physicsClientId=self._client)
+        box_shape = pybullet.createCollisionShape(
+            pybullet.GEOM_BOX, halfExtents=(SENSOR_SIZE / 2).tolist(), physicsClientId=self._client
+        )
+        self._housing = pybullet.createMultiBody(0, box_shape, physicsClientId=self._client)
+        self._housing_centre = HOUSING.mean(axis=0)
+        self._last: Reading | None = None
+
+    def move_to(self, pose: np.ndarray) -> Reading:
+        """Reach `pose`, backed off along the gel normal to at most Z_RANGE indentation; refuse a housing collision."""
+        push = self.sensor.indentation(pose)
+        deepest = float(push.max())
+        if deepest > Z_RANGE:
+            shift = deepest - Z_RANGE
+            pose = pose.copy()
+            pose[:3, 3] -= shift * pose[:3, 0]
+            push = push - shift
+        if self.housing_collides(pose):
+            return self._refuse()
+        depth = self.sensor.depth_image(push)
+        points = self.sensor.contact_points(pose, depth)
+        self._last = Reading(pose, depth, points, float(np.count_nonzero(depth)) / depth.size)
+        return self._last
+
+    def _refuse(self) -> Reading:
+        if self._last is None:
+            raise RuntimeError("the first pose commanded to the world puts the sensor inside the object")
+        last = self._last
+        return Reading(last.pose, last.depth, last.points, last.contact_area, refused=True)
+
+    def housing_collides(self, pose: np.ndarray) -> bool:
+        """True when the housing box penetrates the object deeper than PENETRATION_TOLERANCE."""
+        corners = HOUSING_CORNERS @ pose[:3, :3].T + pose[:3, 3]
+        if (corners.min(0) > self.bounds[1]).any() or (corners.max(0) < self.bounds[0]).any():
+            return False
+        centre = pose[:3, :3] @ self._housing_centre + pose[:3, 3]
+        xyzw = Rotation.from_matrix(pose[:3, :3]).as_quat().tolist()
+        pybullet.resetBasePositionAndOrientation(self._housing, centre.tolist(), xyzw, physicsClientId=self._client)
+        contacts = pybullet.getClosestPoints(self._housing, self._object, 0.0, physicsClientId=self._client)
+        return any(c[8] < -PENETRATION_TOLERANCE for c in contacts)
+
+    def close(self) -> None:
+        if self._client is not None and pybullet.isConnected(self._client):
+            pybullet.disconnect(self._client)
+        self._client = None
+
