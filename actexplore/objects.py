@@ -78,7 +78,7 @@ def sample_surface(mesh: trimesh.Trimesh, count: int, seed: int) -> np.ndarray:
 def primitive_mesh(name: str) -> trimesh.Trimesh:
     """The training primitives: a 0.06 m sphere and a 0.10 x 0.05 x 0.10 m box."""
     if name == "sphere":
-        return trimesh.creation.icosphere(subdivisions=5, radius=0.03)
+        return trimesh.creation.icosphere(subdivisions=4, radius=0.03)
     if name == "cube":
         return trimesh.creation.box(extents=(0.10, 0.05, 0.10))
     raise ObjectError(f"unknown primitive {name!r}; primitives are {', '.join(PRIMITIVES)}")

@@ -36,7 +36,8 @@ class ExplorationEnv(gym.Env):
 
     Observation: the encoded state (see StateEncoder), float32 in [0, 1].
     Action: Discrete(13): +-x, +-y, +-z, +-rx, +-ry, +-rz in the sensor frame, then touch recovery.
-    `info`: iou, contact_area, pose (4x4), step, touching, refused, and the reward terms.
+    `info`: iou, contact_area, pose (4x4), step, touching, refused, object, new_points ((M, 3) world
+    points in voxels first seen this step), left_workspace, and the reward terms.
     """
 
     metadata = {"render_modes": []}
@@ -183,7 +184,7 @@ class ExplorationEnv(gym.Env):
         truncated = self.steps >= c.horizon and not (left or covered)
         obs = self.encoder.push(reading.depth / Z_RANGE)
         info = self._info(reading, terms)
-        info["left_workspace"] = left
+        info.update(left_workspace=left, iou_stop=covered)
         return obs, float(reward), bool(left or covered), bool(truncated), info
 
     def _info(self, reading: Reading, terms) -> dict:
@@ -195,6 +196,7 @@ class ExplorationEnv(gym.Env):
             "touching": reading.contact_area > 0,
             "refused": reading.refused,
             "object": self.object_name,
+            "new_points": self.new_points,
         }
         if terms is not None:
             info.update(

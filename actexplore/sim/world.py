@@ -12,9 +12,9 @@ from typing import Protocol
 
 import numpy as np
 import pybullet
-from scipy.spatial.transform import Rotation
 
 from actexplore.objects import ObjectSpec
+from actexplore.pose import quaternion
 from actexplore.sim.sensor import COLS, HOUSING, ROWS, Z_RANGE, GelSensor
 
 HOUSING_CORNERS = np.array([[x, y, z] for x in HOUSING[:, 0] for y in HOUSING[:, 1] for z in HOUSING[:, 2]])
@@ -102,7 +102,8 @@ class SimWorld:
         if (corners.min(0) > self.bounds[1]).any() or (corners.max(0) < self.bounds[0]).any():
             return False
         centre = pose[:3, :3] @ self._housing_centre + pose[:3, 3]
-        xyzw = Rotation.from_matrix(pose[:3, :3]).as_quat().tolist()
+        w, x, y, z = quaternion(pose)
+        xyzw = (x, y, z, w)
         pybullet.resetBasePositionAndOrientation(self._housing, centre.tolist(), xyzw, physicsClientId=self._client)
         contacts = pybullet.getClosestPoints(self._housing, self._object, 0.0, physicsClientId=self._client)
         return any(c[8] < -PENETRATION_TOLERANCE for c in contacts)
