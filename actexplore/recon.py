@@ -64,13 +64,11 @@ class PointMap:
         return new
 
 
-def poisson_mesh(
-    points: np.ndarray, towards_sensor: np.ndarray | None = None, depth: int = POISSON_DEPTH
-) -> trimesh.Trimesh:
-    """Poisson surface (Kazhdan 2006) of an (N, 3) cloud, normals estimated and consistently oriented.
+def poisson_mesh(points: np.ndarray, towards_sensor: np.ndarray, depth: int = POISSON_DEPTH) -> trimesh.Trimesh:
+    """Poisson surface (Kazhdan 2006) of an (N, 3) cloud with normals estimated by local PCA.
 
-    Normals point towards the sensor side where `towards_sensor` is given, else they are oriented
-    by propagation over the tangent-plane graph. Raises ReconstructionError for too few points.
+    Normals are oriented consistently outwards: each is flipped to the side of the (N, 3) unit
+    direction towards the sensor that touched the point. Raises ReconstructionError for too few points.
     """
     points = np.asarray(points, dtype=float)
     if len(points) < MIN_POINTS:
@@ -78,13 +76,9 @@ def poisson_mesh(
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     spacing = float(np.median(cloud.compute_nearest_neighbor_distance()))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=max(6 * spacing, 1e-4), max_nn=30))
-    if towards_sensor is not None:
-        normals = np.asarray(cloud.normals)
-        flip = np.sum(normals * towards_sensor, axis=1) < 0
-        normals[flip] *= -1
-        cloud.normals = o3d.utility.Vector3dVector(normals)
-    else:
-        cloud.orient_normals_consistent_tangent_plane(15)
+    normals = np.asarray(cloud.normals)
+    normals[np.sum(normals * towards_sensor, axis=1) < 0] *= -1
+    cloud.normals = o3d.utility.Vector3dVector(normals)
     mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(cloud, depth=depth)
     if len(mesh.triangles) == 0:
         raise ReconstructionError(f"Poisson reconstruction of {len(points)} points gave an empty surface")
@@ -103,8 +97,13 @@ def export_mesh(mesh: trimesh.Trimesh, path: str | Path) -> Path:
 
 
 def write_point_cloud(points: np.ndarray, path: str | Path) -> Path:
-    """Write an (N, 3) cloud as a binary .ply (an empty cloud gives a valid file with no vertices)."""
+    """Write an (N, 3) cloud in metres as a binary little-endian .ply of float64 x, y, z (N may be 0)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    trimesh.PointCloud(np.asarray(points, dtype=float).reshape(-1, 3)).export(path, file_type="ply")
+    data = np.ascontiguousarray(np.asarray(points, dtype="<f8").reshape(-1, 3))
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(data)}\nproperty double x\nproperty double y\nproperty double z\nend_header\n"
+    )
+    path.write_bytes(header.encode("ascii") + data.tobytes())
     return path

@@ -1,0 +1,372 @@
+"""Train an explorer with PPO (or RecurrentPPO for depth+LSTM) on primitives, with checkpoints and a model card.
+
+One env process per core (SubprocVecEnv, forkserver) and one torch thread per process. The output
+folder holds `model.zip`, `card.json`, `card.md`, `checkpoints/last.zip` (+ `last.json`) and `tb/`
+(TensorBoard: episode/iou, episode/reward, episode/length, episode/steps_to_90).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+CARD_VERSION = 1
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs; stored in the model card.
+
+    Hyperparameters beyond METHOD.md (batch size, learning rate, entropy, network, pooling)
+    are this project's tuned defaults.
+    """
+
+    state: str = "tts"
+    reward: str = "amb"
+    lstm: bool = False
+    preset: str = "paper"
+    objects: list[str] = field(default_factory=lambda: ["sphere", "cube"])
+    steps: int = 300_000
+    envs: int = 2
+    seed: int = 0
+    horizon: int = 5000
+    iou_stop: float | None = 0.9
+    # PPO
+    n_steps: int = 1024  # per env (METHOD.md)
+    batch_size: int = 256
+    n_epochs: int = 5
+    learning_rate: float = 3e-4
+    ent_coef: float = 0.01
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    net_arch: list[int] = field(default_factory=lambda: [128, 64])
+    pool: int = 4  # average-pool the depth image by this factor before the MLP (1 = raw pixels)
+    lstm_hidden: int = 128
+    checkpoint_every: int = 20_000  # steps
+    objects_dir: str | None = None
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+class PooledFlatten(nn.Module):
+    """(B, 80, W) depth state -> (B, 80/p * W/p) by p x p average pooling; the MLP's input."""
+
+    def __init__(self, pool: int):
+        super().__init__()
+        self.pool = nn.AvgPool2d(pool) if pool > 1 else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(self.pool(x.unsqueeze(1)), 1)
+
+
+class PooledDepth(BaseFeaturesExtractor):
+    """Average-pools the (80, W) tactile state and flattens it (no learned weights)."""
+
+    def __init__(self, observation_space: gym.spaces.Box, pool: int = 4):
+        rows, cols = observation_space.shape
+        super().__init__(observation_space, (rows // pool) * (cols // pool))
+        self.net = PooledFlatten(pool)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return self.net(observations)
+
+
+def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
+    """A picklable env constructor for SubprocVecEnv (spawn/forkserver)."""
+
+    def _make() -> gym.Env:
+        torch.set_num_threads(1)
+        from stable_baselines3.common.monitor import Monitor
+
+        from actexplore.env import ExplorationEnv
+        from actexplore.shapes import resolve_objects
+
+        env = ExplorationEnv(
+            resolve_objects(cfg.objects),
+            state=cfg.state,
+            reward=cfg.reward,
+            preset=cfg.preset,
+            objects_dir=cfg.objects_dir,
+            horizon=cfg.horizon,
+            iou_stop=cfg.iou_stop,
+        )
+        env = Monitor(env)
+        env.reset(seed=cfg.seed * 1000 + rank)
+        return env
+
+    return _make
+
+
+def make_vec_env(cfg: TrainConfig):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [make_env_fn(cfg, i) for i in range(cfg.envs)]
+    if cfg.envs == 1:
+        return DummyVecEnv(fns)
+    return SubprocVecEnv(fns, start_method="forkserver")
+
+
+def build_model(cfg: TrainConfig, env, tensorboard_log: str | None):
+    policy_kwargs = dict(
+        features_extractor_class=PooledDepth,
+        features_extractor_kwargs=dict(pool=cfg.pool),
+        net_arch=dict(pi=list(cfg.net_arch), vf=list(cfg.net_arch)),
+    )
+    common = dict(
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        learning_rate=cfg.learning_rate,
+        ent_coef=cfg.ent_coef,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        seed=cfg.seed,
+        verbose=0,
+        tensorboard_log=tensorboard_log,
+        device="cpu",
+    )
+    if cfg.lstm:
+        from sb3_contrib import RecurrentPPO
+
+        policy_kwargs.update(lstm_hidden_size=cfg.lstm_hidden, shared_lstm=False, enable_critic_lstm=True)
+        return RecurrentPPO("MlpLstmPolicy", env, policy_kwargs=policy_kwargs, **common)
+    from stable_baselines3 import PPO
+
+    return PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, **common)
+
+
+def load_algorithm(path: str | Path, env=None):
+    """Load a PPO or RecurrentPPO zip (the card or the zip's data says which)."""
+    import zipfile
+
+    from stable_baselines3 import PPO
+
+    with zipfile.ZipFile(path) as zf:
+        data = json.loads(zf.read("data"))
+    recurrent = "Lstm" in json.dumps(data.get("policy_class", ""))
+    if recurrent:
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO.load(path, env=env, device="cpu")
+    return PPO.load(path, env=env, device="cpu")
+
+
+def _callback_class():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainMonitor(BaseCallback):
+        """Per-episode IoU, reward, length and steps-to-90 to TensorBoard; checkpoints; progress callback."""
+
+        def __init__(self, cfg: TrainConfig, out: Path, state: dict, progress: Callable[[dict], None] | None):
+            super().__init__()
+            self.cfg, self.out, self.state, self.progress = cfg, out, state, progress
+            self.window: list[dict] = []
+            self._last_ckpt = state.get("steps", 0)
+            self._t0 = time.perf_counter()
+            self._wall0 = state.get("wall_s", 0.0)
+
+        def wall_s(self) -> float:
+            return self._wall0 + time.perf_counter() - self._t0
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"]):
+                if not done or "episode" not in info:
+                    continue
+                iou = float(info.get("iou") or 0.0)
+                length = int(info["episode"]["l"])
+                ep = dict(iou=iou, reward=float(info["episode"]["r"]), length=length,
+                          steps_to_90=length if iou >= 0.9 else None, object=info.get("object"))
+                self.window = (self.window + [ep])[-20:]
+                self.state["episodes"] = self.state.get("episodes", 0) + 1
+                self.logger.record_mean("episode/iou", iou)
+                self.logger.record_mean("episode/reward", ep["reward"])
+                self.logger.record_mean("episode/length", length)
+                if ep["steps_to_90"] is not None:
+                    self.logger.record_mean("episode/steps_to_90", length)
+                self.logger.record_mean("episode/reached_90", float(iou >= 0.9))
+            self.state["steps"] = int(self.num_timesteps)
+            self.state["wall_s"] = self.wall_s()
+            if self.window:
+                self.state["mean_iou"] = float(np.mean([e["iou"] for e in self.window]))
+                reached = [e["steps_to_90"] for e in self.window if e["steps_to_90"] is not None]
+                self.state["mean_steps_to_90"] = float(np.mean(reached)) if reached else None
+                self.state["recent_episodes"] = self.window
+            if self.num_timesteps - self._last_ckpt >= self.cfg.checkpoint_every:
+                self.save_checkpoint()
+            if self.progress is not None:
+                self.progress(self.state)
+            return True
+
+        def save_checkpoint(self) -> None:
+            save_checkpoint(self.model, self.out, self.state)
+            self._last_ckpt = self.num_timesteps
+
+    return TrainMonitor
+
+
+def save_checkpoint(model, out: Path, state: dict) -> Path:
+    """Write checkpoints/last.zip and last.json atomically (a crash mid-write keeps the previous one)."""
+    ckpt = out / "checkpoints"
+    ckpt.mkdir(parents=True, exist_ok=True)
+    tmp = ckpt / "last.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, ckpt / "last.zip")
+    (ckpt / "last.tmp.json").write_text(json.dumps(state, indent=1))
+    os.replace(ckpt / "last.tmp.json", ckpt / "last.json")
+    return ckpt / "last.zip"
+
+
+def machine() -> dict:
+    return dict(
+        cpu=platform.processor() or platform.machine(),
+        cpu_model=_cpu_model(),
+        cores=os.cpu_count(),
+        python=platform.python_version(),
+        torch=torch.__version__,
+        torch_threads=torch.get_num_threads(),
+        platform=platform.platform(),
+    )
+
+
+def _cpu_model() -> str | None:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def train(
+    cfg: TrainConfig,
+    out: str | Path,
+    resume: bool = False,
+    progress: Callable[[dict], None] | None = None,
+    command: str | None = None,
+) -> dict:
+    """Train to `cfg.steps` total steps; returns the card. Resumes from out/checkpoints/last.zip if asked.
+
+    A crash or Ctrl-C saves checkpoints/last.zip before the exception propagates.
+    """
+    import stable_baselines3
+    import sb3_contrib
+
+    torch.set_num_threads(1)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = out / "checkpoints" / "last.zip"
+    state: dict = {"steps": 0, "wall_s": 0.0, "episodes": 0}
+    if resume:
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"no checkpoint to resume from at {ckpt}")
+        saved_cfg = json.loads((out / "config.json").read_text())
+        cfg = TrainConfig.from_dict({**saved_cfg, "steps": cfg.steps})
+        state = json.loads((out / "checkpoints" / "last.json").read_text())
+    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
+    env = make_vec_env(cfg)
+    tb = str(out / "tb")
+    try:
+        if resume:
+            model = load_algorithm(ckpt, env=env)
+            model.tensorboard_log = tb
+        else:
+            model = build_model(cfg, env, tb)
+        callback = _callback_class()(cfg, out, state, progress)
+        remaining = cfg.steps - int(model.num_timesteps)
+        status = "finished"
+        try:
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not resume, tb_log_name="run",
+                            progress_bar=False)
+        except BaseException:
+            state["steps"] = int(model.num_timesteps)
+            state["status"] = "interrupted"
+            save_checkpoint(model, out, state)
+            raise
+        state["steps"] = int(model.num_timesteps)
+        save_checkpoint(model, out, state)
+        model.save(out / "model.zip")
+    finally:
+        env.close()
+    size = (out / "model.zip").stat().st_size
+    n_params = sum(p.numel() for p in model.policy.parameters())
+    card = dict(
+        card_version=CARD_VERSION,
+        name=out.name,
+        algorithm="RecurrentPPO (sb3-contrib, MlpLstmPolicy)" if cfg.lstm else "PPO (stable-baselines3, MlpPolicy)",
+        config=asdict(cfg),
+        steps=state["steps"],
+        wall_s=round(state["wall_s"], 1),
+        wall_min=round(state["wall_s"] / 60, 2),
+        steps_per_s=round(state["steps"] / max(state["wall_s"], 1e-9), 1),
+        episodes=state.get("episodes", 0),
+        final_train_iou=state.get("mean_iou"),
+        final_train_steps_to_90=state.get("mean_steps_to_90"),
+        final_window="mean over the last 20 training episodes (90 % IoU stop on)",
+        status=status,
+        resumed=resume,
+        parameters=n_params,
+        model_bytes=size,
+        machine=machine(),
+        versions=dict(stable_baselines3=stable_baselines3.__version__, sb3_contrib=sb3_contrib.__version__),
+        command=command,
+        created=time.strftime("%Y-%m-%dT%H:%M:%S"),
+    )
+    write_card(card, out)
+    return card
+
+
+def write_card(card: dict, out: Path) -> None:
+    (out / "card.json").write_text(json.dumps(card, indent=1))
+    (out / "card.md").write_text(card_markdown(card))
+
+
+def card_markdown(card: dict) -> str:
+    cfg = card["config"]
+    iou = card.get("final_train_iou")
+    lines = [
+        f"# Model card: {card['name']}",
+        "",
+        f"- Algorithm: {card['algorithm']}",
+        f"- State: `{cfg['state']}`{' + LSTM' if cfg['lstm'] else ''}, reward: `{cfg['reward']}`, preset: `{cfg['preset']}`",
+        f"- Training objects: {', '.join(cfg['objects'])}",
+        f"- Steps: {card['steps']:,} in {card['wall_min']} min wall ({card['steps_per_s']} steps/s), {card['episodes']} episodes",
+        f"- Final training IoU ({card['final_window']}): {'n/a' if iou is None else f'{100 * iou:.1f} %'}",
+        f"- Mean steps to 90 % (training episodes that reached it): {card.get('final_train_steps_to_90') or 'n/a'}",
+        f"- Parameters: {card['parameters']:,}; model.zip {card['model_bytes'] / 1e6:.2f} MB",
+        f"- Machine: {card['machine'].get('cpu_model')}, {card['machine']['cores']} cores, torch {card['machine']['torch']}",
+        f"- Command: `{card.get('command') or 'n/a'}`",
+        "",
+        "## Hyperparameters",
+        "",
+        "| name | value |",
+        "|---|---|",
+    ]
+    for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
+                "net_arch", "pool", "lstm_hidden", "envs", "seed", "horizon", "iou_stop"):
+        lines.append(f"| {key} | {cfg[key]} |")
+    if card.get("eval"):
+        lines += ["", "## Evaluation", "", card["eval"]]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["PooledDepth", "TrainConfig", "card_markdown", "load_algorithm", "save_checkpoint", "train", "write_card"]

@@ -1,0 +1,1 @@
+"""The actexplore dashboard: FastAPI REST, worker pool, live viser view, SQLite store."""
