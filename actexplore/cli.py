@@ -81,6 +81,74 @@ def explore(
         raise typer.Exit(1)
 
 
+@app.command()
+def train(
+    state: str = typer.Option("tts", "--state", help="depth | tta | tts"),
+    reward: str = typer.Option("amb", "--reward", help="tm | am | amb"),
+    lstm: bool = typer.Option(False, "--lstm", help="RecurrentPPO with MlpLstmPolicy (use with --state depth)"),
+    preset: str = typer.Option("paper", "--preset", help="paper | reference"),
+    objects: str = typer.Option("sphere,cube", "--objects", help="comma-separated training objects (catalog names or procedural shapes)"),
+    steps: int = typer.Option(300_000, "--steps", min=1, help="total environment steps"),
+    envs: int = typer.Option(2, "--envs", min=1, help="env processes (one per core)"),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(Path("models/amb-tts"), "--out", help="output directory"),
+    resume: bool = typer.Option(False, "--resume", help="continue from --out/checkpoints/last.zip up to --steps"),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size"),
+    n_epochs: Optional[int] = typer.Option(None, "--n-epochs"),
+    learning_rate: Optional[float] = typer.Option(None, "--lr"),
+    ent_coef: Optional[float] = typer.Option(None, "--ent-coef"),
+    net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
+    pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
+    checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
+    objects_dir: Optional[Path] = ObjectsDir,
+) -> None:
+    """Train an explorer with PPO (RecurrentPPO with --lstm); writes model.zip, card.json, card.md, checkpoints/ and tb/."""
+    import sys
+
+    from actexplore.train import TrainConfig
+    from actexplore.train import train as run_training
+
+    overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
+                     checkpoint_every=checkpoint_every, net_arch=[int(v) for v in net.split(",")] if net else None)
+    cfg = TrainConfig(state=state, reward=reward, lstm=lstm, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
+                      steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
+                      **{k: v for k, v in overrides.items() if v is not None})
+    try:
+        from actexplore.env.config import make_config
+        from actexplore.env.reward import REWARDS
+        from actexplore.env.state import STATES
+
+        make_config(preset)
+        if state not in STATES or reward not in REWARDS:
+            raise ValueError(f"state must be one of {', '.join(STATES)} and reward one of {', '.join(REWARDS)}")
+    except ValueError as exc:
+        fail(str(exc))
+    bar = tqdm(total=steps, desc=out.name, unit="step", dynamic_ncols=True, smoothing=0.05)
+    shown = {"n": 0}
+
+    def progress(st: dict) -> None:
+        done = min(st["steps"], steps)
+        if done - shown["n"] >= 256 or done == steps:
+            bar.update(done - shown["n"])
+            shown["n"] = done
+            if st.get("mean_iou") is not None:
+                bar.set_postfix(iou=f"{st['mean_iou']:.3f}", eps=st.get("episodes", 0))
+
+    try:
+        card = run_training(cfg, out, resume=resume, progress=progress, command="actexplore " + " ".join(sys.argv[1:]))
+    except KeyboardInterrupt:
+        bar.close()
+        typer.secho(f"interrupted: checkpoint kept at {out / 'checkpoints' / 'last.zip'} (resume with --resume)", fg=typer.colors.YELLOW, err=True)
+        raise typer.Exit(130)
+    except (FileNotFoundError, ValueError) as exc:
+        bar.close()
+        fail(str(exc))
+    bar.close()
+    iou = card["final_train_iou"]
+    typer.echo(f"trained {card['steps']} steps in {card['wall_min']} min; final training IoU "
+               f"{'n/a' if iou is None else f'{100 * iou:.1f} %'}; wrote {out}")
+
+
 @objects_app.command("list")
 def objects_list(objects_dir: Optional[Path] = ObjectsDir, as_json: bool = typer.Option(False, "--json")) -> None:
     """Show every known object: name, source, surface area (cm^2), extents (mm), downloaded."""

@@ -175,12 +175,12 @@ def _callback_class():
     class TrainMonitor(BaseCallback):
         """Per-episode IoU, reward, length and steps-to-90 to TensorBoard; checkpoints; progress callback."""
 
-        def __init__(self, cfg: TrainConfig, out: Path, state: dict, progress: Callable[[dict], None] | None):
+        def __init__(self, cfg: TrainConfig, out: Path, state: dict, progress: Callable[[dict], None] | None, t0: float):
             super().__init__()
             self.cfg, self.out, self.state, self.progress = cfg, out, state, progress
             self.window: list[dict] = []
             self._last_ckpt = state.get("steps", 0)
-            self._t0 = time.perf_counter()
+            self._t0 = t0
             self._wall0 = state.get("wall_s", 0.0)
 
         def wall_s(self) -> float:
@@ -270,6 +270,7 @@ def train(
     import stable_baselines3
     import sb3_contrib
 
+    t0 = time.perf_counter()
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +291,7 @@ def train(
             model.tensorboard_log = tb
         else:
             model = build_model(cfg, env, tb)
-        callback = _callback_class()(cfg, out, state, progress)
+        callback = _callback_class()(cfg, out, state, progress, t0)
         remaining = cfg.steps - int(model.num_timesteps)
         status = "finished"
         try:
@@ -303,6 +304,7 @@ def train(
             save_checkpoint(model, out, state)
             raise
         state["steps"] = int(model.num_timesteps)
+        state["wall_s"] = callback.wall_s()
         save_checkpoint(model, out, state)
         model.save(out / "model.zip")
     finally:

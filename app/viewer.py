@@ -1,0 +1,228 @@
+"""The live 3D view: one viser server; each browser client watches one session in its own scene.
+
+A client picks its session through the websocket path (`ws://host:port/s/<id>`, which the
+dashboard's iframe sets) or the "session" dropdown in the viser panel. Per session the scene
+has the object as a translucent ghost, the sensor (axes and gel outline), the trajectory and
+the cloud, all appended in chunks coloured by time of touch (never a full resend per frame).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GEL_OUTLINE = np.array([[0.022, -0.010, 0.000], [0.022, 0.010, 0.000], [0.022, 0.010, 0.030], [0.022, -0.010, 0.030]], np.float32)
+MAX_CHUNKS = 48  # per client and session; older chunks are merged into one node beyond this
+POINT_SIZE_M = 0.0018
+
+
+def time_colours(steps: np.ndarray, total: int) -> np.ndarray:
+    """(N, 3) uint8 colours from viridis: early touches dark blue, late ones yellow."""
+    from matplotlib import colormaps
+
+    t = np.clip(np.asarray(steps, float) / max(total, 1), 0.0, 1.0)
+    return (colormaps["viridis"](t)[:, :3] * 255).astype(np.uint8)
+
+
+def _wxyz(rot: np.ndarray) -> np.ndarray:
+    import viser.transforms as vtf
+
+    return vtf.SO3.from_matrix(np.asarray(rot, np.float64)).wxyz
+
+
+@dataclass
+class SessionView:
+    """What the viewer knows about one session (enough to replay it to a client that joins late)."""
+
+    id: str
+    label: str
+    total_steps: int
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+    points: list = field(default_factory=list)  # [(N, 3) float32]
+    colours: list = field(default_factory=list)
+    segments: list = field(default_factory=list)  # [(K, 2, 3) float32]
+    pose: np.ndarray | None = None
+    last_origin: np.ndarray | None = None
+    latencies_ms: deque = field(default_factory=lambda: deque(maxlen=2000))
+    updates: int = 0
+
+
+class ClientState:
+    def __init__(self, client):
+        self.client, self.session = client, None
+        self.handles: dict[str, object] = {}
+        self.chunks: list = []
+        self.sent = 0  # chunks of the session's list already shown
+
+
+class LiveViewer:
+    """Wraps a viser.ViserServer; thread-safe (`apply` is called from the pool's reader threads)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080):
+        import viser
+
+        self.server = viser.ViserServer(host=host, port=port, label="actexplore", verbose=False)
+        self.host, self.port = host, self.server.get_port()
+        self.server.scene.set_up_direction("+z")
+        self.server.scene.add_grid("/grid", width=0.4, height=0.4, cell_size=0.02, section_size=0.1)
+        self.sessions: dict[str, SessionView] = {}
+        self.clients: dict[int, ClientState] = {}
+        self._lock = threading.RLock()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(lambda c: self.clients.pop(c.client_id, None))
+
+    # -- sessions ---------------------------------------------------------------------------
+
+    def start_session(self, id: str, label: str, total_steps: int, vertices=None, faces=None) -> None:
+        with self._lock:
+            view = self.sessions.get(id) or SessionView(id, label, total_steps)
+            view.vertices, view.faces = vertices, faces
+            self.sessions[id] = view
+            for state in self.clients.values():
+                self._options(state)
+                if state.session == id:
+                    self._show(state, id)
+
+    def apply(self, id: str, frame: dict) -> float | None:
+        """Append one merged frame to the session's scene; returns the step-to-viewer latency, ms."""
+        with self._lock:
+            view = self.sessions.get(id)
+            if view is None:
+                return None
+            if len(frame["points"]):
+                view.points.append(frame["points"])
+                view.colours.append(time_colours(frame["point_steps"], view.total_steps))
+            origins = frame["origins"]
+            if view.last_origin is not None:
+                origins = np.concatenate([view.last_origin[None], origins])
+            if len(origins) > 1:
+                view.segments.append(np.stack([origins[:-1], origins[1:]], axis=1))
+            view.last_origin = frame["origins"][-1]
+            view.pose = frame["pose"]
+            for state in self.clients.values():
+                if state.session == id:
+                    self._push(state, view)
+            latency = (time.time() - frame["t"]) * 1000.0
+            view.latencies_ms.append(latency)
+            view.updates += 1
+            return latency
+
+    def drop_session(self, id: str) -> None:
+        with self._lock:
+            self.sessions.pop(id, None)
+            for state in self.clients.values():
+                if state.session == id:
+                    self._clear(state)
+                    state.session = None
+                self._options(state)
+
+    def latency_ms(self, id: str) -> float | None:
+        """Median step-to-viewer latency of a session so far, ms."""
+        view = self.sessions.get(id)
+        return float(np.median(view.latencies_ms)) if view and view.latencies_ms else None
+
+    # -- clients ----------------------------------------------------------------------------
+
+    def _connect(self, client) -> None:
+        with self._lock:
+            state = ClientState(client)
+            self.clients[client.client_id] = state
+            wanted = self._requested(client)
+            state.dropdown = client.gui.add_dropdown("session", options=["(none)"], initial_value="(none)")
+            state.dropdown.on_update(lambda _: self._pick(state, state.dropdown.value))
+            self._options(state)
+            if wanted is None and self.sessions:
+                wanted = list(self.sessions)[-1]
+            if wanted in self.sessions:
+                self._show(state, wanted)
+
+    def _requested(self, client) -> str | None:
+        """The session named by the websocket path /s/<id> (set by the dashboard's iframe)."""
+        try:  # viser keeps the websocket connection; its request path is not public API
+            conn = self.server._websock_server._live_connections[client.client_id]
+            path = conn.request.path.partition("?")[0].strip("/")
+        except (AttributeError, KeyError):
+            return None
+        return path[2:] if path.startswith("s/") else None
+
+    def _options(self, state: ClientState) -> None:
+        labels = ["(none)"] + [f"{v.label} [{k}]" for k, v in self.sessions.items()]
+        dd = getattr(state, "dropdown", None)
+        if dd is None:
+            return
+        current = next((x for x in labels if state.session and x.endswith(f"[{state.session}]")), "(none)")
+        dd.options = labels
+        if dd.value != current:
+            dd.value = current
+
+    def _pick(self, state: ClientState, label: str) -> None:
+        id = label.rpartition("[")[2].rstrip("]") if label.endswith("]") else None
+        with self._lock:
+            if id != state.session:
+                if id in self.sessions:
+                    self._show(state, id)
+                else:
+                    self._clear(state)
+                    state.session = None
+
+    def _clear(self, state: ClientState) -> None:
+        for handle in list(state.handles.values()) + state.chunks:
+            try:
+                handle.remove()
+            except Exception:
+                pass
+        state.handles, state.chunks, state.sent, state.segs_sent = {}, [], 0, 0
+
+    def _show(self, state: ClientState, id: str) -> None:
+        """Build the session's scene for one client: ghost, sensor, and everything gathered so far."""
+        self._clear(state)
+        state.session = id
+        view = self.sessions[id]
+        scene = state.client.scene
+        if view.vertices is not None:
+            state.handles["ghost"] = scene.add_mesh_simple("/session/object", view.vertices, view.faces,
+                                                           color=(200, 200, 215), opacity=0.25, flat_shading=False)
+        sensor = scene.add_frame("/session/sensor", axes_length=0.02, axes_radius=0.0008, origin_radius=0.0015)
+        gel = scene.add_line_segments("/session/sensor/gel", np.stack([GEL_OUTLINE, np.roll(GEL_OUTLINE, -1, 0)], 1),
+                                      colors=(255, 140, 0), thickness=0.0008)
+        state.handles.update(sensor=sensor, gel=gel)
+        self._options(state)
+        self._push(state, view)
+
+    def _push(self, state: ClientState, view: SessionView) -> None:
+        """Send the chunks this client has not seen yet (append-only) and move the sensor."""
+        scene = state.client.scene
+        segs_sent = getattr(state, "segs_sent", 0)
+        if len(view.segments) > segs_sent:
+            segs = np.concatenate(view.segments[segs_sent:])
+            state.chunks.append(scene.add_line_segments(f"/session/trajectory/{len(state.chunks)}", segs,
+                                                        colors=(230, 60, 60), thickness=0.0004))
+            state.segs_sent = len(view.segments)
+        if len(view.points) > state.sent:
+            pts = np.concatenate(view.points[state.sent:])
+            cols = np.concatenate(view.colours[state.sent:])
+            state.chunks.append(scene.add_point_cloud(f"/session/cloud/{len(state.chunks)}", pts, cols,
+                                                      point_size=POINT_SIZE_M, point_shape="rounded"))
+            state.sent = len(view.points)
+        if len(state.chunks) > MAX_CHUNKS:  # fold old chunks into one node (rare: once per MAX_CHUNKS updates)
+            for h in state.chunks:
+                h.remove()
+            state.chunks = []
+            if view.segments:
+                state.chunks.append(scene.add_line_segments("/session/trajectory/base", np.concatenate(view.segments),
+                                                            colors=(230, 60, 60), thickness=0.0004))
+            if view.points:
+                state.chunks.append(scene.add_point_cloud("/session/cloud/base", np.concatenate(view.points),
+                                                          np.concatenate(view.colours), point_size=POINT_SIZE_M,
+                                                          point_shape="rounded"))
+        if view.pose is not None and "sensor" in state.handles:
+            state.handles["sensor"].position = view.pose[:3, 3]
+            state.handles["sensor"].wxyz = _wxyz(view.pose[:3, :3])
+
+    def stop(self) -> None:
+        self.server.stop()

@@ -1,0 +1,114 @@
+"""End to end: `actexplore explore` on a YCB object, interruption, failures, the benchmark."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import pytest
+import trimesh
+from rerun.chunk import RrdReader
+
+from actexplore.bench import bench_env
+from actexplore.env import ExplorationEnv
+from actexplore.objects import load_object
+from actexplore.policies import RandomPolicy
+from actexplore.session import Session, write_artifacts
+from actexplore.sim.sensor import raycasting_scene
+
+CLI = [sys.executable, "-m", "actexplore.cli"]
+
+
+def entity_paths(rrd: Path) -> set[str]:
+    return {chunk.entity_path for chunk in RrdReader(rrd).stream()}
+
+
+def test_explore_500_steps_on_banana(tmp_path, objects_dir):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        CLI + ["explore", "--object", "banana", "--policy", "random", "--steps", "500", "--seed", "0",
+               "--out", str(out), "--objects-dir", str(objects_dir)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "iou=" in proc.stderr  # the live progress bar
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("iou", "chamfer_cm", "steps", "steps_to_90", "object", "policy", "seed", "config"):
+        assert key in metrics
+    ious = metrics["per_step"]["iou"]
+    assert len(ious) == metrics["steps"] + 1 and metrics["iou"] == ious[-1]
+    assert all(b >= a for a, b in zip(ious, ious[1:]))  # coverage never shrinks
+    assert metrics["object"] == "banana" and metrics["policy"] == "random" and metrics["seed"] == 0
+    assert metrics["config"]["translation_step"] == 0.004 and metrics["config"]["iou_stop"] is None
+    cloud = np.asarray(o3d.io.read_point_cloud(str(out / "pointcloud.ply")).points)
+    assert len(cloud) == metrics["points"] > 0
+    banana = load_object("banana", objects_dir)
+    distance = raycasting_scene(banana.mesh).compute_distance(o3d.core.Tensor(cloud.astype(np.float32))).numpy()
+    assert distance.max() < 1e-4  # touched points lie on the true surface
+    if metrics["mesh_error"] is None:
+        assert len(trimesh.load(out / "mesh.ply").faces) > 0
+    else:
+        assert "too few" in metrics["mesh_error"]
+    paths = entity_paths(out / "recording.rrd")
+    assert {"/world/sensor", "/world/points", "/tactile/depth", "/metrics/iou", "/world/object"} <= paths
+
+
+def test_ctrl_c_keeps_everything_gathered(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        CLI + ["explore", "--object", "sphere", "--steps", "1000000", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out / "recording.rrd").exists():
+        time.sleep(0.2)
+    time.sleep(2.0)  # let it run some steps
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert "interrupted" in stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "stopped" and 0 < metrics["steps"] < 1_000_000
+    assert len(metrics["per_step"]["iou"]) == metrics["steps"] + 1
+    assert (out / "pointcloud.ply").stat().st_size > 0
+    assert "/world/sensor" in entity_paths(out / "recording.rrd")
+
+
+class FailingPolicy(RandomPolicy):
+    """A real policy that breaks after some steps, as a buggy learned model might."""
+
+    name = "failing"
+
+    def __init__(self, after: int):
+        super().__init__(0)
+        self.after, self.calls = after, 0
+
+    def rank(self, obs, info):
+        self.calls += 1
+        if self.calls > self.after:
+            raise RuntimeError("policy exploded")
+        return super().rank(obs, info)
+
+
+def test_error_mid_run_keeps_the_data(tmp_path):
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=1000)
+    session = Session(env, FailingPolicy(after=40), steps=1000)
+    with pytest.raises(RuntimeError, match="policy exploded"):
+        session.run()
+    result = session.result
+    assert result.status == "failed" and "policy exploded" in result.error and result.steps == 40
+    metrics = write_artifacts(result, tmp_path, env.coverage.gt_points)
+    assert metrics["status"] == "failed" and metrics["steps"] == 40 and len(result.points) > 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["error"] == "RuntimeError: policy exploded"
+
+
+def test_bench_reports_the_documented_fields():
+    report = bench_env(load_object("sphere"), steps=1000)
+    for key in ("step_ms", "raycast_ms", "step_over_raycast", "late_over_early", "steps_per_s"):
+        assert report[key] > 0
+    assert report["step_over_raycast"] == pytest.approx(report["step_ms"] / report["raycast_ms"], rel=0.01)
