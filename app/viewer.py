@@ -64,8 +64,10 @@ class LiveViewer:
     """Wraps a viser.ViserServer; thread-safe (`apply` is called from the pool's reader threads)."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080):
+        import matplotlib  # noqa: F401  (imported here, not on the first frame)
         import viser
 
+        time_colours(np.zeros(1), 1)
         self.server = viser.ViserServer(host=host, port=port, label="actexplore", verbose=False)
         self.host, self.port = host, self.server.get_port()
         self.server.scene.set_up_direction("+z")
