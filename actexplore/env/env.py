@@ -18,8 +18,8 @@ from actexplore.metrics import SurfaceCoverage
 from actexplore.objects import ObjectSpec, load_object, sample_surface
 from actexplore.pose import axis_rotation, make_pose
 from actexplore.recon import PointMap
-from actexplore.sim.sensor import GEL_CENTRE, Z_RANGE, raycasting_scene
-from actexplore.sim.world import SENSOR_SIZE, Reading, SimWorld, World
+from actexplore.sim.sensor import GEL_CENTRE, SENSOR_SIZE, Z_RANGE, raycasting_scene
+from actexplore.sim.world import Reading, SimWorld, World
 
 
 class ApproachError(RuntimeError):

@@ -18,8 +18,12 @@ GEL_HEIGHT = 0.030  # m, along z
 ROWS, COLS = 80, 60
 CONTACT_FLOOR = 0.0005  # m: shallower indentation reads as no contact
 Z_RANGE = 0.002  # m: normalisation range of the image and the gel's maximum deformation
-# housing box in the sensor frame (min, max corners), m: behind the gel, 32 x 27 x 34 mm
-HOUSING = np.array([[GEL_CENTRE[0] - 0.032, -0.0135, 0.0], [GEL_CENTRE[0] - 0.003, 0.0135, 0.034]])
+SENSOR_SIZE = np.array([0.032, 0.027, 0.034])  # m, (x, y, z) extent of the finger behind the gel
+GEL_PROTRUSION = 0.003  # m: the gel stands this far proud of the housing (> Z_RANGE, so pressing never hits it)
+# housing collision box in the sensor frame (min, max corners), m
+HOUSING = np.array(
+    [[GEL_CENTRE[0] - SENSOR_SIZE[0], -SENSOR_SIZE[1] / 2, 0.0], [GEL_CENTRE[0] - GEL_PROTRUSION, SENSOR_SIZE[1] / 2, SENSOR_SIZE[2]]]
+)
 RAY_BACKSET = 0.020  # m: rays start this far behind the gel plane, inside the housing
 
 

@@ -15,10 +15,9 @@ import pybullet
 
 from actexplore.objects import ObjectSpec
 from actexplore.pose import quaternion
-from actexplore.sim.sensor import COLS, HOUSING, ROWS, Z_RANGE, GelSensor
+from actexplore.sim.sensor import HOUSING, Z_RANGE, GelSensor
 
 HOUSING_CORNERS = np.array([[x, y, z] for x in HOUSING[:, 0] for y in HOUSING[:, 1] for z in HOUSING[:, 2]])
-SENSOR_SIZE = HOUSING[1] - HOUSING[0]  # m, (x, y, z) extent of the finger
 PENETRATION_TOLERANCE = 0.0005  # m: housing penetration deeper than this is a collision
 
 
@@ -68,7 +67,7 @@ class SimWorld:
         )
         self._object = pybullet.createMultiBody(0, mesh_shape, physicsClientId=self._client)
         box_shape = pybullet.createCollisionShape(
-            pybullet.GEOM_BOX, halfExtents=(SENSOR_SIZE / 2).tolist(), physicsClientId=self._client
+            pybullet.GEOM_BOX, halfExtents=((HOUSING[1] - HOUSING[0]) / 2).tolist(), physicsClientId=self._client
         )
         self._housing = pybullet.createMultiBody(0, box_shape, physicsClientId=self._client)
         self._housing_centre = HOUSING.mean(axis=0)
