@@ -28,6 +28,14 @@ def entity_paths(rrd: Path) -> set[str]:
     return {chunk.entity_path for chunk in RrdReader(rrd).stream()}
 
 
+def rerun_verify(rrd: Path, tmp_path: Path) -> subprocess.CompletedProcess:
+    """The pinned rerun-sdk's own loader check of an .rrd file (analytics off, in a private config dir)."""
+    rerun = Path(sys.executable).parent / "rerun"
+    env = {**os.environ, "XDG_CONFIG_HOME": str(tmp_path / "config")}
+    subprocess.run([rerun, "analytics", "disable"], env=env, capture_output=True, timeout=60, check=True)
+    return subprocess.run([rerun, "rrd", "verify", str(rrd)], env=env, capture_output=True, text=True, timeout=120)
+
+
 def test_explore_500_steps_on_banana(tmp_path, objects_dir):
     out = tmp_path / "run"
     proc = subprocess.run(
@@ -56,6 +64,8 @@ def test_explore_500_steps_on_banana(tmp_path, objects_dir):
         assert "too few" in metrics["mesh_error"]
     paths = entity_paths(out / "recording.rrd")
     assert {"/world/sensor", "/world/points", "/tactile/depth", "/metrics/iou", "/world/object"} <= paths
+    verified = rerun_verify(out / "recording.rrd", tmp_path)
+    assert verified.returncode == 0 and "verified without error" in verified.stdout + verified.stderr
 
 
 def test_ctrl_c_keeps_everything_gathered(tmp_path):
