@@ -18,7 +18,7 @@ setup: .venv/.installed
 	touch $@
 
 run: setup
-	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore serve
+	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore serve --demo
 
 test: setup
 	ACTEXPLORE_OBJECTS=$(OBJECTS) $(PY) -m pytest -q

@@ -24,8 +24,7 @@ class Settings:
     viewer: bool = True
     upload_limit: int = 20 * 1024 * 1024
     max_queue: int = 64
-    default_object: str = "sphere"
-    default_policy: str = "random"
+    demo: bool = False  # start one session at start-up: best policy on banana (sphere without YCB)
 
     def __post_init__(self) -> None:
         self.data_dir = Path(self.data_dir).resolve()

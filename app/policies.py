@@ -29,11 +29,21 @@ def library_models() -> list[dict]:
         for item in found:
             item = item if isinstance(item, dict) else {"name": str(item)}
             spec = str(item.get("spec") or item.get("id") or item.get("name"))
+            cfg = (item.get("card") or {}).get("config", {}) if isinstance(item.get("card"), dict) else {}
             rows[spec] = {"id": spec, "name": str(item.get("name", spec)), "kind": str(item.get("kind", "bundled")),
-                          "state": item.get("state"), "reward": item.get("reward"),
+                          "state": item.get("state") or cfg.get("state"), "reward": item.get("reward") or cfg.get("reward"),
                           "path": str(item["path"]) if item.get("path") else None,
                           "meta": {k: v for k, v in item.items() if isinstance(v, (str, int, float, bool, type(None)))}}
     return list(rows.values())
+
+
+def best_model(models: list[dict]) -> dict:
+    """The policy a newcomer should see first: a bundled model, else the heuristic, else random."""
+    for test in (lambda m: m["kind"] == "bundled", lambda m: m["id"] == "heuristic", lambda m: True):
+        hit = next((m for m in models if test(m)), None)
+        if hit is not None:
+            return hit
+    raise LookupError("no policies at all")
 
 
 def make_policy(ref: dict, seed: int, env=None):

@@ -11,29 +11,74 @@ from pathlib import Path
 from typing import Callable
 
 
+class Cancelled(Exception):
+    """Raised from the progress callback to end a library training run early."""
+
+
 def resolve_train() -> Callable:
-    """The library's train function when it exposes one with the agreed signature, else `fallback_train`."""
+    """`library_train` when actexplore.train has train(cfg: TrainConfig, out, resume, progress), else `fallback_train`."""
     try:
         from actexplore import train as lib
     except ImportError:
         return fallback_train
-    func = getattr(lib, "train", None)
-    return func if callable(func) else fallback_train
+    if callable(getattr(lib, "train", None)) and hasattr(lib, "TrainConfig"):
+        return library_train
+    return fallback_train
+
+
+def library_train(config: dict, out_dir: Path, progress: Callable[[dict], None], stop: Callable[[], bool]) -> Path:
+    """Run actexplore.train.train; progress at <= 4 Hz; `stop()` cancels it and keeps the last checkpoint."""
+    from actexplore.train import TrainConfig, train
+
+    cfg = TrainConfig.from_dict({k: v for k, v in config.items() if v is not None})
+    start, last = time.monotonic(), 0.0
+
+    def on_progress(state: dict) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if stop():
+            raise Cancelled()
+        if now - last >= 0.25 or state.get("steps", 0) >= cfg.steps:
+            last = now
+            mean = state.get("mean_iou")
+            progress({"step": int(state.get("steps", 0)), "total": cfg.steps, "mean_iou": mean,
+                      "episodes": state.get("episodes", 0),
+                      "log": f"step {state.get('steps', 0)}/{cfg.steps}, episodes {state.get('episodes', 0)}, "
+                             f"mean IoU {'-' if mean is None else f'{mean:.3f}'} ({now - start:.0f} s)"})
+
+    out = Path(out_dir)
+    try:
+        card = train(cfg, out, progress=on_progress, command="actexplore serve (training job)")
+    except Cancelled:
+        print("cancelled: keeping checkpoints/last.zip", flush=True)
+        return out / "checkpoints" / "last.zip"
+    print(f"finished: {card.get('steps')} steps in {card.get('wall_s')} s, final train IoU {card.get('final_train_iou')}", flush=True)
+    return out / "model.zip"
 
 
 class SB3Policy:
-    """A Policy over a stable-baselines3 PPO .zip (deterministic actions)."""
+    """A Policy over a stable-baselines3 PPO / RecurrentPPO .zip (deterministic actions)."""
 
     def __init__(self, path: Path, name: str = "trained"):
-        from stable_baselines3 import PPO
+        try:
+            from actexplore.train import load_algorithm
+        except ImportError:
+            from stable_baselines3 import PPO
 
-        self.model, self.name = PPO.load(str(path), device="cpu"), name
+            load_algorithm = lambda p: PPO.load(p, device="cpu")  # noqa: E731
+        self.model, self.name = load_algorithm(str(path)), name
+        self.reset()
 
     def reset(self) -> None:
-        pass
+        self._state, self._start = None, True
 
     def act(self, obs, info) -> int:
-        return int(self.model.predict(obs, deterministic=True)[0])
+        import numpy as np
+
+        action, self._state = self.model.predict(obs, state=self._state, episode_start=np.array([self._start]),
+                                                 deterministic=True)
+        self._start = False
+        return int(action)
 
     def rank(self, obs, info) -> list[int]:
         import numpy as np
@@ -55,7 +100,7 @@ def fallback_train(config: dict, out_dir: Path, progress: Callable[[dict], None]
 
     total = int(config["steps"])
     env = ExplorationEnv(list(config["objects"]), state=config["state"], reward=config["reward"],
-                         objects_dir=config.get("objects_dir"), iou_stop=None, horizon=int(config.get("horizon", 256)))
+                         objects_dir=config.get("objects_dir"), iou_stop=None, horizon=int(config.get("horizon") or 256))
     start = time.monotonic()
 
     class Progress(BaseCallback):

@@ -50,11 +50,13 @@ class SessionView:
     last_origin: np.ndarray | None = None
     latencies_ms: deque = field(default_factory=lambda: deque(maxlen=2000))
     updates: int = 0
+    first_update: float | None = None
+    last_update: float | None = None
 
 
 class ClientState:
     def __init__(self, client):
-        self.client, self.session = client, None
+        self.client, self.session, self.wanted = client, None, None
         self.handles: dict[str, object] = {}
         self.chunks: list = []
         self.sent = 0  # chunks of the session's list already shown
@@ -71,6 +73,8 @@ class LiveViewer:
         self.server = viser.ViserServer(host=host, port=port, label="actexplore", verbose=False)
         self.host, self.port = host, self.server.get_port()
         self.server.scene.set_up_direction("+z")
+        self.server.initial_camera.position = (0.32, -0.32, 0.28)  # m; objects sit at (0, 0, 0.10)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.10)
         self.server.scene.add_grid("/grid", width=0.4, height=0.4, cell_size=0.02, section_size=0.1)
         self.sessions: dict[str, SessionView] = {}
         self.clients: dict[int, ClientState] = {}
@@ -87,7 +91,7 @@ class LiveViewer:
             self.sessions[id] = view
             for state in self.clients.values():
                 self._options(state)
-                if state.session == id:
+                if state.session == id or (state.wanted == id and state.session is None):
                     self._show(state, id)
 
     def apply(self, id: str, frame: dict) -> float | None:
@@ -112,6 +116,8 @@ class LiveViewer:
             latency = (time.time() - frame["t"]) * 1000.0
             view.latencies_ms.append(latency)
             view.updates += 1
+            view.last_update = time.monotonic()
+            view.first_update = view.first_update or view.last_update
             return latency
 
     def drop_session(self, id: str) -> None:
@@ -122,6 +128,13 @@ class LiveViewer:
                     self._clear(state)
                     state.session = None
                 self._options(state)
+
+    def update_hz(self, id: str) -> float | None:
+        """Mean rate of live updates of a session so far, Hz."""
+        view = self.sessions.get(id)
+        if not view or view.updates < 2 or view.last_update == view.first_update:
+            return None
+        return (view.updates - 1) / (view.last_update - view.first_update)
 
     def latency_ms(self, id: str) -> float | None:
         """Median step-to-viewer latency of a session so far, ms."""
@@ -134,11 +147,11 @@ class LiveViewer:
         with self._lock:
             state = ClientState(client)
             self.clients[client.client_id] = state
-            wanted = self._requested(client)
+            wanted = state.wanted = self._requested(client)
             state.dropdown = client.gui.add_dropdown("session", options=["(none)"], initial_value="(none)")
             state.dropdown.on_update(lambda _: self._pick(state, state.dropdown.value))
             self._options(state)
-            if wanted is None and self.sessions:
+            if wanted is None and self.sessions:  # a plain visit to the viewer port: the newest session
                 wanted = list(self.sessions)[-1]
             if wanted in self.sessions:
                 self._show(state, wanted)

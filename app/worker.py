@@ -109,9 +109,16 @@ class LiveSink:
         self._offer(block=True)
 
 
+def _stopper(stop):
+    """True once the server asks to stop or has gone away (orphaned worker)."""
+    parent = os.getppid()
+    return lambda: stop.is_set() or os.getppid() != parent
+
+
 def run_session(spec: dict, out_dir: str, events, stop) -> None:
     """Worker entry: explore spec["object"] with spec["policy"] and write the artifacts to out_dir."""
     _one_thread()
+    should_stop = _stopper(stop)
     out = Path(out_dir)
     _redirect_output(out / "worker.log")
     t0 = time.time()
@@ -138,7 +145,7 @@ def run_session(spec: dict, out_dir: str, events, stop) -> None:
     recorder = RerunRecorder(out / "recording.rrd", gt_mesh=obj.mesh, recording_name=f"{obj.name} {spec['policy']} seed {spec['seed']}")
     session = Session(env, policy, spec["steps"], spec["seed"], [recorder, LiveSink(events)])
     try:
-        session.run(stop=stop.is_set)
+        session.run(stop=should_stop)
     except Exception:
         traceback.print_exc()
     metrics = write_artifacts(session.result, out, obj.gt_points)
@@ -151,6 +158,7 @@ def run_session(spec: dict, out_dir: str, events, stop) -> None:
 def run_training(spec: dict, out_dir: str, events, stop) -> None:
     """Worker entry: train a policy with `actexplore.train.train` (or the app's fallback) into out_dir."""
     _one_thread()
+    should_stop = _stopper(stop)
     out = Path(out_dir)
     _redirect_output(out / "log.txt")
     try:
@@ -162,12 +170,14 @@ def run_training(spec: dict, out_dir: str, events, stop) -> None:
 
         def progress(info: dict) -> None:
             _torch_one_thread()
+            if info.get("log"):
+                print(info["log"], flush=True)
             _send(events, {"type": "progress", **{k: v for k, v in info.items() if isinstance(v, (int, float, str, type(None)))}}, block=False)
 
-        model_path = train(dict(spec), out, progress, stop.is_set)
+        model_path = train(dict(spec), out, progress, should_stop)
     except Exception as exc:
         traceback.print_exc()
         _send(events, {"type": "done", "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
         return
-    status = "stopped" if stop.is_set() else "finished"
+    status = "stopped" if should_stop() else "finished"
     _send(events, {"type": "done", "status": status, "error": None, "model_path": str(model_path) if model_path else None})

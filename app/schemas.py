@@ -1,0 +1,128 @@
+"""Pydantic schemas of every request body and response (units: steps, seconds, cm, ms)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SessionStatus = Literal["queued", "running", "finished", "stopped", "failed", "interrupted"]
+JobStatus = Literal["queued", "running", "finished", "cancelled", "failed", "interrupted"]
+State = Literal["depth", "tta", "tts"]
+Reward = Literal["tm", "am", "amb"]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorOut(BaseModel):
+    detail: str
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    workers: int = Field(description="worker processes the pool may run at once")
+    running: int
+    queued: int
+    viewer_port: int | None
+
+
+class ObjectOut(BaseModel):
+    name: str
+    source: str = Field(description="primitive | ycb | upload")
+    area_cm2: float | None
+    extents_m: list[float] | None
+    downloaded: bool
+
+
+class ModelOut(BaseModel):
+    id: str = Field(description="what to pass as `policy` to POST /api/sessions")
+    name: str
+    kind: str = Field(description="builtin | bundled | trained")
+    state: str | None = Field(None, description="state encoding the policy fixes, None if any")
+    reward: str | None = None
+    created: float | None = None
+    job_id: str | None = None
+    meta: dict = Field(default_factory=dict)
+
+
+class SessionCreate(Strict):
+    object: str = Field("sphere", min_length=1, max_length=200, description="object name from GET /api/objects")
+    policy: str = Field("random", min_length=1, max_length=200, description="model id from GET /api/models")
+    backend: Literal["sim"] = "sim"
+    steps: int = Field(500, ge=1, le=100_000)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    state: State | None = Field(None, description="only when the policy does not fix it (default tts)")
+    reward: Reward | None = Field(None, description="only when the policy does not fix it (default amb)")
+    preset: Literal["paper", "reference"] = "paper"
+
+
+class Timings(BaseModel):
+    startup_s: float | None = Field(None, description="worker spawn to first step, s")
+    wall_s: float | None = Field(None, description="session run time, s")
+    steps_per_s: float | None = None
+    viewer_latency_ms: float | None = Field(None, description="median worker step to viewer update, ms")
+    viewer_hz: float | None = Field(None, description="live view updates per second while it ran")
+
+
+class SessionOut(BaseModel):
+    id: str
+    status: SessionStatus
+    object: str
+    policy: str
+    backend: str
+    steps: int
+    seed: int
+    state: str
+    reward: str
+    preset: str
+    step: int
+    iou: float | None
+    chamfer_cm: float | None
+    error: str | None
+    end_reason: str | None
+    mesh_error: str | None
+    points: int | None
+    created: float
+    started: float | None
+    finished: float | None
+    worker_pid: int | None
+    queue_position: int | None
+    timings: Timings
+
+
+class TrainingCreate(Strict):
+    state: State = "tts"
+    reward: Reward = "amb"
+    steps: int = Field(20_000, ge=256, le=50_000_000, description="environment steps")
+    objects: list[str] = Field(default_factory=lambda: ["sphere", "cube"], min_length=1, max_length=20)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    horizon: int | None = Field(None, ge=16, le=100_000, description="episode length, steps (default: the library's)")
+    envs: int | None = Field(None, ge=1, le=16, description="env processes (default: the library's)")
+
+
+class TrainingOut(BaseModel):
+    id: str
+    status: JobStatus
+    config: dict
+    step: int
+    total: int
+    progress: float = Field(description="0..1")
+    eta_s: float | None
+    mean_iou: float | None
+    model_id: str | None
+    error: str | None
+    created: float
+    started: float | None
+    finished: float | None
+    worker_pid: int | None
+    queue_position: int | None
+    log_tail: list[str]
+
+
+class ViewerOut(BaseModel):
+    enabled: bool
+    port: int | None
+    path_template: str = Field(description="websocket path selecting a session, {id} replaced")

@@ -1,0 +1,18 @@
+"""Run the dashboard: uvicorn for the API/UI and the viser server for the live view."""
+
+from __future__ import annotations
+
+import logging
+
+from app.config import Settings
+
+
+def serve(settings: Settings, log_level: str = "info") -> None:
+    """Block serving until Ctrl-C / SIGTERM; live runs are then stopped and shown `interrupted`."""
+    import uvicorn
+
+    from app.main import create_app
+
+    logging.getLogger("actexplore").info("data directory %s", settings.data_dir)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=log_level,
+                timeout_graceful_shutdown=5)

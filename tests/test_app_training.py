@@ -1,0 +1,63 @@
+"""Training jobs through the dashboard: progress, a usable model, cancel."""
+
+from __future__ import annotations
+
+import pytest
+from conftest_app import Server, wait_for
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("train") / "data", "--max-workers", "2", viewer=False).start()
+    yield srv
+    srv.stop()
+
+
+def job(server, id):
+    r = server.client.get(f"/api/training-jobs/{id}")
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def test_training_job_yields_a_model_that_drives_a_session(server):
+    body = {"state": "tts", "reward": "amb", "steps": 2048, "objects": ["sphere"], "seed": 0, "horizon": 256, "envs": 1}
+    r = server.client.post("/api/training-jobs", json=body)
+    assert r.status_code == 201, r.text
+    id = r.json()["id"]
+    seen = []
+
+    def done():
+        j = job(server, id)
+        seen.append(j)
+        return j["status"] in ("finished", "failed", "cancelled") and j
+
+    final = wait_for(done, 600, 0.5, "the training job to end")
+    assert final["status"] == "finished", final
+    assert final["step"] >= 2048 and final["progress"] == 1.0
+    assert any(0 < j["progress"] < 1 and j["eta_s"] is not None for j in seen), "no progress was shown while it ran"
+    assert final["mean_iou"] is not None and 0 < final["mean_iou"] <= 1
+    assert final["log_tail"] and final["model_id"]
+
+    models = {m["id"]: m for m in server.client.get("/api/models").json()}
+    model = models[final["model_id"]]
+    assert model["kind"] == "trained" and model["state"] == "tts" and model["reward"] == "amb"
+
+    r = server.client.post("/api/sessions", json={"object": "sphere", "policy": model["id"], "state": "depth"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "state"
+    s = server.create_session(object="sphere", policy=model["id"], steps=200)
+    s = server.wait_session(s["id"])
+    assert s["status"] == "finished" and s["state"] == "tts" and s["iou"] > 0, s
+
+
+def test_cancel_training(server):
+    r = server.client.post("/api/training-jobs", json={"steps": 1_000_000, "objects": ["cube"], "envs": 1, "horizon": 128})
+    id = r.json()["id"]
+    wait_for(lambda: job(server, id)["step"] > 0, 300, 0.5, "the job to make progress")
+    r = server.client.post(f"/api/training-jobs/{id}/cancel")
+    assert r.status_code == 200
+    final = wait_for(lambda: (j := job(server, id))["status"] not in ("queued", "running") and j, 120, 0.5, "the cancel")
+    assert final["status"] == "cancelled" and final["step"] < 1_000_000
+    assert server.client.post(f"/api/training-jobs/{id}/cancel").status_code == 409
+    assert id in {j["id"] for j in server.client.get("/api/training-jobs").json()}

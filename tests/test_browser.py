@@ -1,0 +1,91 @@
+"""The dashboard in a real headless Chromium: launch from the form, watch IoU rise, see the 3D view, download the mesh."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import trimesh
+from conftest_app import Server
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    srv = Server(tmp_path_factory.mktemp("browser") / "data", "--max-workers", "2").start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture()
+def page():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"])
+        context = browser.new_context(viewport={"width": 1500, "height": 900}, accept_downloads=True)
+        requests: list[str] = []
+        context.on("request", lambda r: requests.append(r.url))
+        pg = context.new_page()
+        pg.requests = requests
+        yield pg
+        context.close()
+        browser.close()
+
+
+def test_launch_watch_and_download(server, page, tmp_path):
+    page.goto(server.url + "/")
+    page.wait_for_selector("#object option[value=banana]", state="attached")
+    page.select_option("#object", "banana")
+    page.select_option("#policy", "random")
+    page.fill("#steps", "4000")
+    page.fill("#seed", "2")
+    page.click("#launch")
+    pane = page.locator(".pane").first
+    pane.locator(".status.st-running").wait_for(timeout=120_000)
+
+    ious: list[float] = []
+    for _ in range(1200):  # sample the IoU shown in the page until the run ends (a bail-out, not a timing test)
+        text = pane.locator(".iou").inner_text()
+        if text != "-":
+            ious.append(float(text))
+        if "finished" in pane.locator(".status").inner_text():
+            break
+        page.wait_for_timeout(100)
+    assert "finished" in pane.locator(".status").inner_text()
+    assert len(set(ious)) >= 3 and ious == sorted(ious) and ious[-1] > ious[0], ious
+
+    # the session list shows it finished with its IoU
+    row = page.locator("#sessions tbody tr").first
+    assert "finished" in row.inner_text()
+
+    # the viser client in the iframe renders the scene: a screenshot that is not blank
+    frame = page.frame_locator(".pane iframe.viewer").first
+    frame.locator("canvas").first.wait_for(timeout=60_000)
+    page.wait_for_timeout(3000)
+    from PIL import Image
+
+    shot = np.asarray(Image.open(io.BytesIO(pane.locator("iframe.viewer").screenshot())).convert("RGB")).astype(int)
+    colours = len(np.unique(shot.reshape(-1, 3), axis=0))
+    assert shot.std() > 5 and colours > 50, (shot.std(), colours)
+
+    # the IoU chart has been drawn
+    drawn = page.evaluate("() => { const c = document.querySelector('.pane .chart'); const d = c.getContext('2d')"
+                          ".getImageData(0, 0, c.width, c.height).data; let n = 0; for (let i = 3; i < d.length; i += 4) n += d[i] > 0; return n; }")
+    assert drawn > 200
+
+    # download the mesh through the page's button
+    with page.expect_download() as info:
+        pane.locator("a[data-kind='mesh.glb']").click()
+    path = tmp_path / "mesh.glb"
+    info.value.save_as(path)
+    mesh = trimesh.load(path, force="mesh")
+    assert len(mesh.faces) > 10
+
+    # offline: every request the page made went to this machine
+    assert all(u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")) for u in page.requests), \
+        [u for u in page.requests if not u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:"))]
