@@ -134,7 +134,7 @@ def run_session(spec: dict, out_dir: str, events, stop) -> None:
         obj = load_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0))
         env = ExplorationEnv(obj, state=spec["state"], reward=spec["reward"], preset=spec.get("preset", "paper"),
                              iou_stop=None, horizon=spec["steps"])
-        policy = make_policy(spec["policy_ref"], spec["seed"], env)
+        policy = make_policy(spec["policy_ref"], spec["seed"])
         _torch_one_thread()
     except Exception as exc:
         _send(events, {"type": "done", "status": "failed", "error": f"{type(exc).__name__}: {exc}", "metrics": None})
@@ -156,15 +156,14 @@ def run_session(spec: dict, out_dir: str, events, stop) -> None:
 
 
 def run_training(spec: dict, out_dir: str, events, stop) -> None:
-    """Worker entry: train a policy with `actexplore.train.train` (or the app's fallback) into out_dir."""
+    """Worker entry: train a policy with `actexplore.train.train` into out_dir."""
     _one_thread()
     should_stop = _stopper(stop)
     out = Path(out_dir)
     _redirect_output(out / "log.txt")
     try:
-        from app.training import resolve_train
+        from app.training import train_job as train
 
-        train = resolve_train()
         _torch_one_thread()
         _send(events, {"type": "started", "pid": os.getpid()})
 
