@@ -27,7 +27,7 @@ def fail(message: str) -> None:
 @app.command()
 def explore(
     object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill) or a mesh file"),
-    policy: str = typer.Option("random", "--policy", help="policy name"),
+    policy: str = typer.Option("bundled:amb-tts-bc", "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip (default: the best bundled policy)"),
     steps: int = typer.Option(2000, "--steps", min=1, help="steps after the first touch"),
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("runs/explore"), "--out", help="output directory"),
@@ -87,7 +87,8 @@ def train(
     reward: str = typer.Option("amb", "--reward", help="tm | am | amb"),
     lstm: bool = typer.Option(False, "--lstm", help="RecurrentPPO with MlpLstmPolicy (use with --state depth)"),
     preset: str = typer.Option("paper", "--preset", help="paper | reference"),
-    objects: str = typer.Option("sphere,cube", "--objects", help="comma-separated training objects (catalog names or procedural shapes)"),
+    objects: str = typer.Option("sphere,cube,cylinder,capsule,ellipsoid,plate,torus", "--objects",
+                                help="comma-separated training objects (catalog names or procedural shapes of actexplore/shapes.py)"),
     steps: int = typer.Option(300_000, "--steps", min=1, help="total environment steps"),
     envs: int = typer.Option(2, "--envs", min=1, help="env processes (one per core)"),
     seed: int = typer.Option(0, "--seed"),
@@ -100,6 +101,7 @@ def train(
     net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
+    bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Train an explorer with PPO (RecurrentPPO with --lstm); writes model.zip, card.json, card.md, checkpoints/ and tb/."""
@@ -109,7 +111,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
-                     checkpoint_every=checkpoint_every, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, net_arch=[int(v) for v in net.split(",")] if net else None)
     cfg = TrainConfig(state=state, reward=reward, lstm=lstm, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
                       steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
                       **{k: v for k, v in overrides.items() if v is not None})
@@ -147,6 +149,68 @@ def train(
     iou = card["final_train_iou"]
     typer.echo(f"trained {card['steps']} steps in {card['wall_min']} min; final training IoU "
                f"{'n/a' if iou is None else f'{100 * iou:.1f} %'}; wrote {out}")
+
+
+@app.command()
+def evaluate(
+    objects: str = typer.Option(",".join(("can", "banana", "strawberry", "hammer", "drill", "clamp", "mustard", "scissors", "pear")), "--objects"),
+    policies: str = typer.Option("bundled:amb-tts,bundled:amb-tta,heuristic,random", "--policies", help="comma-separated policy specs"),
+    seeds: int = typer.Option(5, "--seeds", min=1),
+    steps: int = typer.Option(5000, "--steps", min=1),
+    out: Path = typer.Option(Path("results/eval"), "--out"),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="parallel processes (default: one per core)"),
+    keep_meshes: bool = typer.Option(False, "--keep-meshes", help="keep each episode's reconstructed mesh under --out/meshes"),
+    preset: str = typer.Option("paper", "--preset"),
+    fresh: bool = typer.Option(False, "--fresh", help="rerun every episode (default: keep the ones already in --out/results.csv)"),
+    reuse_from: Optional[str] = typer.Option(None, "--reuse-from", help="comma-separated earlier --out folders whose matching episodes are reused"),
+    objects_dir: Optional[Path] = ObjectsDir,
+) -> None:
+    """Run every policy on every object for --seeds seeds (90 % stop off); write results.csv, table.md, iou_vs_steps.png."""
+    from actexplore.evaluate import evaluate as run_evaluation
+    from actexplore.policies import PolicyError, load_policy
+
+    object_list = [o.strip() for o in objects.split(",") if o.strip()]
+    policy_list = [p.strip() for p in policies.split(",") if p.strip()]
+    try:
+        for name in object_list:
+            load_object(name, objects_dir)
+        for spec in policy_list:
+            load_policy(spec, 0)
+    except (ObjectError, PolicyError) as exc:
+        fail(str(exc))
+    total = len(object_list) * len(policy_list) * seeds
+    bar = tqdm(total=total, desc="evaluate", unit="episode", dynamic_ncols=True)
+
+    def progress(row: dict) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"{row['object']}/{row['policy']}/{row['seed']}: IoU {100 * row['iou']:.1f} %")
+
+    run_evaluation(object_list, policy_list, seeds, steps, out, workers, keep_meshes,
+                   str(objects_dir) if objects_dir else None, preset, progress, reuse=not fresh,
+                   reuse_from=[d for d in (reuse_from or "").split(",") if d])
+    bar.close()
+    typer.echo((out / "table.md").read_text())
+    typer.echo(f"wrote {out / 'results.csv'}, {out / 'table.md'}, {out / 'iou_vs_steps.png'}")
+
+
+@app.command()
+def ablation(
+    out: Path = typer.Option(Path("results/ablation"), "--out"),
+    quick: bool = typer.Option(False, "--quick", help="20K training steps, 1 seed x 1000 evaluation steps per configuration"),
+    train_steps: Optional[int] = typer.Option(None, "--train-steps"),
+    seeds: Optional[int] = typer.Option(None, "--seeds"),
+    eval_steps: Optional[int] = typer.Option(None, "--eval-steps"),
+    only: Optional[str] = typer.Option(None, "--only", help="comma-separated configurations, e.g. tm-depth,amb-tts"),
+    workers: Optional[int] = typer.Option(None, "--workers"),
+    objects_dir: Optional[Path] = ObjectsDir,
+) -> None:
+    """Reproduce the paper's ablation (TM/AM/AMB x depth/TTA/TTS, plus depth+LSTM); writes --out/table.md."""
+    from actexplore.ablation import run_ablation
+
+    path = run_ablation(out, quick, only=only.split(",") if only else None, workers=workers,
+                        objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo,
+                        train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
+    typer.echo(path.read_text())
 
 
 @objects_app.command("list")
@@ -190,16 +254,52 @@ def bench(
     steps: int = typer.Option(5000, "--steps", min=1000, help="length of the measured episode"),
     objects: str = typer.Option("banana,sphere", "--objects"),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
+    serve: bool = typer.Option(False, "--serve", help="benchmark the dashboard instead (benchmarks/bench_serve.py)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Median env.step time against the raycast alone, and late against early steps, on one core."""
     from actexplore.bench import bench_env, format_report
+
+    if serve:
+        import subprocess
+        import sys
+
+        script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_serve.py"
+        extra = ["--json"] if as_json else []
+        raise typer.Exit(subprocess.call([sys.executable, str(script), "--object", objects.split(",")[0], *extra]))
 
     try:
         report = {name: bench_env(load_object(name, objects_dir), steps) for name in objects.split(",")}
     except ObjectError as exc:
         fail(str(exc))
     typer.echo(json.dumps(report, indent=1) if as_json else format_report(report))
+
+
+@app.command()
+def serve(
+    host: str = typer.Option("127.0.0.1", "--host", help="API/UI address (0.0.0.0 exposes it to the network)"),
+    port: int = typer.Option(8000, "--port", min=1, max=65535),
+    viewer_host: Optional[str] = typer.Option(None, "--viewer-host", help="viser address (default: same as --host)"),
+    viewer_port: int = typer.Option(8080, "--viewer-port", min=0, max=65535, help="viser port (0: any free port)"),
+    data_dir: Path = typer.Option(Path("data"), "--data-dir", help="SQLite store and artifacts"),
+    max_workers: Optional[int] = typer.Option(None, "--max-workers", min=1, help="concurrent worker processes (default: cores)"),
+    max_queue: int = typer.Option(64, "--max-queue", min=0, help="runs that may wait for a worker before 503"),
+    upload_limit_mb: float = typer.Option(20.0, "--upload-limit-mb", min=0.001, help="largest mesh upload, MiB"),
+    no_viewer: bool = typer.Option(False, "--no-viewer", help="run without the live viser view"),
+    demo: bool = typer.Option(False, "--demo", help="start one exploration at once (best policy, banana or sphere)"),
+    objects_dir: Optional[Path] = ObjectsDir,
+) -> None:
+    """Serve the dashboard: REST API and UI on --port, the live 3D view (viser) on --viewer-port."""
+    import os
+
+    from app.config import Settings
+    from app.server import serve as run_server
+
+    settings = Settings(data_dir=data_dir, objects_dir=objects_dir, max_workers=max_workers or os.cpu_count() or 1,
+                        host=host, port=port, viewer_host=viewer_host or host, viewer_port=viewer_port,
+                        viewer=not no_viewer, max_queue=max_queue, upload_limit=int(upload_limit_mb * 1024 * 1024), demo=demo)
+    typer.echo(f"dashboard: http://{host}:{port}/  (API docs: /docs; data: {settings.data_dir})")
+    run_server(settings)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 CARD_VERSION = 1
+# the paper's sphere and cube plus the procedural shapes of actexplore/shapes.py
+TRAINING_OBJECTS = ("sphere", "cube", "cylinder", "capsule", "ellipsoid", "plate", "torus")
 
 
 @dataclass
@@ -38,7 +40,7 @@ class TrainConfig:
     reward: str = "amb"
     lstm: bool = False
     preset: str = "paper"
-    objects: list[str] = field(default_factory=lambda: ["sphere", "cube"])
+    objects: list[str] = field(default_factory=lambda: list(TRAINING_OBJECTS))
     steps: int = 300_000
     envs: int = 2
     seed: int = 0
@@ -48,7 +50,7 @@ class TrainConfig:
     n_steps: int = 1024  # per env (METHOD.md)
     batch_size: int = 256
     n_epochs: int = 5
-    learning_rate: float = 3e-4
+    learning_rate: float | None = None  # None: 3e-4 from scratch, 1e-4 after imitation (bc_steps > 0)
     ent_coef: float = 0.01
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -57,7 +59,16 @@ class TrainConfig:
     pool: int = 4  # average-pool the depth image by this factor before the MLP (1 = raw pixels)
     lstm_hidden: int = 128
     checkpoint_every: int = 20_000  # steps
+    bc_steps: int = 0  # >0: first imitate the heuristic for this many env steps (not counted in `steps`); the CLI's default is 50K
+    bc_epochs: int = 10
+    bc_horizon: int = 1500  # steps per demonstration episode
     objects_dir: str | None = None
+
+    @property
+    def effective_learning_rate(self) -> float:
+        if self.learning_rate is not None:
+            return self.learning_rate
+        return 1e-4 if self.bc_steps > 0 and not self.lstm else 3e-4
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
@@ -133,7 +144,7 @@ def build_model(cfg: TrainConfig, env, tensorboard_log: str | None):
         n_steps=cfg.n_steps,
         batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs,
-        learning_rate=cfg.learning_rate,
+        learning_rate=cfg.effective_learning_rate,
         ent_coef=cfg.ent_coef,
         gamma=cfg.gamma,
         gae_lambda=cfg.gae_lambda,
@@ -151,6 +162,63 @@ def build_model(cfg: TrainConfig, env, tensorboard_log: str | None):
     from stable_baselines3 import PPO
 
     return PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, **common)
+
+
+def collect_demonstrations(cfg: TrainConfig, steps: int) -> dict:
+    """Run the heuristic on the training objects for `steps` env steps; pooled states, actions and returns."""
+    from actexplore.policies.heuristic import HeuristicPolicy
+
+    env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon}), 0)()
+    pool = PooledFlatten(cfg.pool)
+    feats, actions, returns = [], [], []
+    episode = 0
+    with torch.no_grad():
+        while len(actions) < steps:
+            policy = HeuristicPolicy(seed=cfg.seed * 1000 + episode)
+            obs, info = env.reset(seed=cfg.seed * 1000 + episode)
+            rewards = []
+            while True:
+                action = policy.act(obs, info)
+                feats.append(pool(torch.as_tensor(obs[None])).numpy()[0].astype(np.float16))
+                actions.append(action)
+                obs, reward, term, trunc, info = env.step(action)
+                rewards.append(reward)
+                if term or trunc or len(actions) >= steps:
+                    break
+            ret, out = 0.0, []
+            for r in reversed(rewards):
+                ret = r + cfg.gamma * ret
+                out.append(ret)
+            returns.extend(reversed(out))
+            episode += 1
+    env.close()
+    return dict(features=np.stack(feats), actions=np.asarray(actions), returns=np.asarray(returns, dtype=np.float32), episodes=episode)
+
+
+def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig) -> dict:
+    """Behaviour cloning of the actor (cross-entropy) and regression of the critic on the demonstration returns."""
+    policy = model.policy
+    params = list(policy.mlp_extractor.parameters()) + list(policy.action_net.parameters()) + list(policy.value_net.parameters())
+    optim = torch.optim.Adam(params, lr=1e-3)
+    x = torch.as_tensor(demos["features"].astype(np.float32))
+    y = torch.as_tensor(demos["actions"], dtype=torch.long)
+    v = torch.as_tensor(demos["returns"])
+    gen = torch.Generator().manual_seed(cfg.seed)
+    n = len(y)
+    for _ in range(cfg.bc_epochs):
+        perm = torch.randperm(n, generator=gen)
+        for i in range(0, n, 256):
+            idx = perm[i : i + 256]
+            latent_pi, latent_vf = policy.mlp_extractor(x[idx])
+            logits = policy.action_net(latent_pi)
+            loss = nn.functional.cross_entropy(logits, y[idx]) + 0.5 * nn.functional.mse_loss(policy.value_net(latent_vf).squeeze(-1), v[idx])
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+    with torch.no_grad():
+        latent_pi, _ = policy.mlp_extractor(x[:20000])
+        acc = float((policy.action_net(latent_pi).argmax(-1) == y[:20000]).float().mean())
+    return dict(bc_samples=n, bc_episodes=demos["episodes"], bc_accuracy=round(acc, 4))
 
 
 def load_algorithm(path: str | Path, env=None):
@@ -291,6 +359,8 @@ def train(
             model.tensorboard_log = tb
         else:
             model = build_model(cfg, env, tb)
+            if cfg.bc_steps > 0 and not cfg.lstm:
+                state["bc"] = pretrain_from_demonstrations(model, collect_demonstrations(cfg, cfg.bc_steps), cfg)
         callback = _callback_class()(cfg, out, state, progress, t0)
         remaining = cfg.steps - int(model.num_timesteps)
         status = "finished"
@@ -324,6 +394,7 @@ def train(
         final_train_iou=state.get("mean_iou"),
         final_train_steps_to_90=state.get("mean_steps_to_90"),
         final_window="mean over the last 20 training episodes (90 % IoU stop on)",
+        pretraining=state.get("bc"),
         status=status,
         resumed=resume,
         parameters=n_params,
@@ -342,6 +413,10 @@ def write_card(card: dict, out: Path) -> None:
     (out / "card.md").write_text(card_markdown(card))
 
 
+def _fmt(value) -> str:
+    return "n/a" if value is None else f"{value:.0f}"
+
+
 def card_markdown(card: dict) -> str:
     cfg = card["config"]
     iou = card.get("final_train_iou")
@@ -353,18 +428,24 @@ def card_markdown(card: dict) -> str:
         f"- Training objects: {', '.join(cfg['objects'])}",
         f"- Steps: {card['steps']:,} in {card['wall_min']} min wall ({card['steps_per_s']} steps/s), {card['episodes']} episodes",
         f"- Final training IoU ({card['final_window']}): {'n/a' if iou is None else f'{100 * iou:.1f} %'}",
-        f"- Mean steps to 90 % (training episodes that reached it): {card.get('final_train_steps_to_90') or 'n/a'}",
+        f"- Mean steps to 90 % (training episodes that reached it): {_fmt(card.get('final_train_steps_to_90'))}",
         f"- Parameters: {card['parameters']:,}; model.zip {card['model_bytes'] / 1e6:.2f} MB",
         f"- Machine: {card['machine'].get('cpu_model')}, {card['machine']['cores']} cores, torch {card['machine']['torch']}",
         f"- Command: `{card.get('command') or 'n/a'}`",
+        *([f"- Pretraining: imitation of the heuristic on the training objects, {card['pretraining']['bc_samples']:,} steps "
+           f"({card['pretraining']['bc_episodes']} episodes), actor accuracy {100 * card['pretraining']['bc_accuracy']:.1f} %"]
+          if card.get("pretraining") else []),
         "",
         "## Hyperparameters",
         "",
         "| name | value |",
         "|---|---|",
     ]
+    cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "envs", "seed", "horizon", "iou_stop"):
+                "net_arch", "pool", "lstm_hidden", "envs", "seed", "horizon", "iou_stop", "bc_steps", "bc_epochs"):
+        if key not in cfg:
+            continue
         lines.append(f"| {key} | {cfg[key]} |")
     if card.get("eval"):
         lines += ["", "## Evaluation", "", card["eval"]]

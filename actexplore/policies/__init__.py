@@ -1,23 +1,79 @@
-"""Policies by name: `random`, and the ones later added to POLICY_FACTORIES."""
+"""Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a model.zip."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Callable
 
 from actexplore.policies.base import Policy, RandomPolicy
+from actexplore.policies.heuristic import HeuristicPolicy
 
-POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy}
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+DEFAULT_POLICY = "bundled:amb-tts-bc"  # the best bundled policy in docs/learning.md
+
+POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
 class PolicyError(ValueError):
     """A policy name or model file that cannot be used."""
 
 
+def list_models() -> list[dict]:
+    """Bundled models: name, spec (`bundled:<name>`), path, and the card's data (config, steps, wall time, eval)."""
+    rows = []
+    if WEIGHTS_DIR.is_dir():
+        for folder in sorted(WEIGHTS_DIR.iterdir()):
+            model = folder / "model.zip"
+            if not model.is_file():
+                continue
+            card_path = folder / "card.json"
+            card = json.loads(card_path.read_text()) if card_path.is_file() else {}
+            rows.append(dict(name=folder.name, spec=f"bundled:{folder.name}", path=str(model), card=card))
+    return rows
+
+
+def policy_state(spec: str) -> str | None:
+    """The state encoding (depth | tta | tts) a learned policy was trained on, None for the baselines."""
+    path = _model_path(spec)
+    if path is None:
+        return None
+    card = path.parent / "card.json"
+    return json.loads(card.read_text()).get("config", {}).get("state") if card.is_file() else None
+
+
+def _model_path(spec: str) -> Path | None:
+    if spec.startswith("bundled:"):
+        name = spec.removeprefix("bundled:")
+        path = WEIGHTS_DIR / name / "model.zip"
+        if not path.is_file():
+            known = ", ".join(m["spec"] for m in list_models()) or "none"
+            raise PolicyError(f"no bundled model {name!r}; bundled models: {known}")
+        return path
+    if spec.endswith(".zip") or Path(spec).is_dir():
+        path = Path(spec).expanduser()
+        if path.is_dir():
+            path = path / "model.zip"
+        if not path.is_file():
+            raise PolicyError(f"model file {path} does not exist")
+        return path
+    return None
+
+
 def load_policy(spec: str, seed: int | None = None) -> Policy:
-    """A policy from its name (`random`, ...), seeded where it draws random numbers."""
+    """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers."""
     if spec in POLICY_FACTORIES:
         return POLICY_FACTORIES[spec](seed)
-    raise PolicyError(f"unknown policy {spec!r}; policies are {', '.join(POLICY_FACTORIES)}")
+    path = _model_path(spec)
+    if path is None:
+        known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip")
+    from actexplore.policies.learned import LearnedPolicy
+
+    try:
+        return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None)
+    except Exception as exc:  # a corrupt or foreign zip
+        raise PolicyError(f"could not load model {path}: {exc}") from None
 
 
-__all__ = ["Policy", "PolicyError", "RandomPolicy", "load_policy"]
+__all__ = ["DEFAULT_POLICY", "HeuristicPolicy", "Policy", "PolicyError", "RandomPolicy", "list_models", "load_policy", "policy_state"]

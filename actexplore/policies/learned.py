@@ -1,0 +1,87 @@
+"""Learned explorers: a PPO or RecurrentPPO model.zip made by `actexplore train`, behind the Policy interface."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from actexplore.env.actions import N_ACTIONS
+from actexplore.env.state import tta_weights
+from actexplore.policies.base import Policy
+from actexplore.sim.sensor import COLS
+
+
+class LearnedPolicy(Policy):
+    """A trained model. `rank` orders the 13 actions by the policy's probabilities, best first.
+
+    `act` samples from those probabilities with a seeded generator (stochastic=True, the default,
+    as in training) or takes the most probable action (stochastic=False). A recurrent model keeps
+    its LSTM state across steps until `reset`.
+    """
+
+    def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None):
+        from actexplore.train import load_algorithm
+
+        torch.set_num_threads(1)
+        self.path = Path(path)
+        self.model = load_algorithm(self.path)
+        self.recurrent = hasattr(self.model.policy, "lstm_actor")
+        self.stochastic = stochastic
+        self.rng = np.random.default_rng(seed)
+        card = self.path.parent / "card.json"
+        self.card = json.loads(card.read_text()) if card.is_file() else {}
+        self.state_kind = self.card.get("config", {}).get("state")
+        self.name = name or self.card.get("name") or self.path.stem
+        self.reset()
+
+    def reset(self) -> None:
+        self._lstm_states = None
+        self._episode_start = np.ones((1,), dtype=bool)
+
+    def adapt(self, obs: np.ndarray) -> np.ndarray:
+        """The model's own state from a wider TTS state (80 x 60k, newest first): its first frame for
+        `depth`, the TTA weighted mean of its k frames for `tta`; other observations pass unchanged."""
+        obs = np.asarray(obs, dtype=np.float32)
+        want = self.model.observation_space.shape
+        if obs.shape == want or obs.ndim != 2 or obs.shape[1] % COLS or want[1] != COLS:
+            return obs
+        frames = obs.reshape(obs.shape[0], -1, COLS).transpose(1, 0, 2)  # (k, 80, 60), newest first
+        if self.state_kind == "tta":
+            lam = self.card.get("env_config", {}).get("tta_lambda", 50.0)
+            weights = tta_weights(len(frames), lam)[::-1]  # newest first
+            return np.tensordot(weights.astype(np.float32), frames, axes=1)
+        return frames[0]
+
+    @torch.no_grad()
+    def probabilities(self, obs: np.ndarray) -> np.ndarray:
+        """(13,) action probabilities for one observation (advances the LSTM state of a recurrent model)."""
+        policy = self.model.policy
+        obs_t = torch.as_tensor(self.adapt(obs)[None])
+        if self.recurrent:
+            from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+            n_layers, hidden = policy.lstm_actor.num_layers, policy.lstm_actor.hidden_size
+            if self._lstm_states is None:
+                zeros = torch.zeros(n_layers, 1, hidden)
+                self._lstm_states = RNNStates((zeros, zeros), (zeros.clone(), zeros.clone()))
+            starts = torch.as_tensor(self._episode_start, dtype=torch.float32)
+            dist, pi_state = policy.get_distribution(obs_t, self._lstm_states.pi, starts)
+            self._lstm_states = RNNStates(pi_state, self._lstm_states.vf)
+            self._episode_start = np.zeros((1,), dtype=bool)
+        else:
+            dist = policy.get_distribution(obs_t)
+        return dist.distribution.probs[0].numpy().astype(np.float64)
+
+    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
+        probs = self.probabilities(obs)
+        return [int(a) for a in np.argsort(-probs, kind="stable")]
+
+    def act(self, obs: np.ndarray, info: dict) -> int:
+        probs = self.probabilities(obs)
+        if not self.stochastic:
+            return int(np.argmax(probs))
+        probs = probs / probs.sum()
+        return int(self.rng.choice(N_ACTIONS, p=probs))

@@ -1,0 +1,104 @@
+"""Policies by name: random, heuristic, the bundled models; rank() returns all 13 actions best first."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actexplore.env import ExplorationEnv
+from actexplore.objects import ObjectError, load_object
+from actexplore.policies import DEFAULT_POLICY, PolicyError, list_models, load_policy
+from actexplore.policies.learned import LearnedPolicy
+
+BUNDLED = [m["spec"] for m in list_models()]
+
+
+def test_bundled_models_ship_with_cards_and_are_small():
+    names = {m["name"] for m in list_models()}
+    assert {"amb-tts", "amb-tta"} <= names
+    assert DEFAULT_POLICY in BUNDLED
+    for m in list_models():
+        card = m["card"]
+        assert card["config"]["reward"] and card["steps"] > 0 and card["wall_s"] > 0 and "machine" in card
+        from pathlib import Path
+
+        assert Path(m["path"]).stat().st_size < 20e6
+
+
+@pytest.mark.parametrize("spec", ["random", "heuristic", *BUNDLED])
+def test_rank_returns_all_13_actions(spec):
+    policy = load_policy(spec, seed=0)
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    for _ in range(10):
+        order = policy.rank(obs, info)
+        assert sorted(order) == list(range(13))
+        obs, _, term, trunc, info = env.step(order[0])
+        if term or trunc:
+            break
+
+
+@pytest.mark.parametrize("spec", BUNDLED)
+def test_learned_rank_is_best_first_by_probability(spec):
+    policy = load_policy(spec, seed=0)
+    assert isinstance(policy, LearnedPolicy)
+    env = ExplorationEnv("cube", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    probs = policy.probabilities(obs)
+    assert probs.shape == (13,) and abs(probs.sum() - 1) < 1e-5
+    order = policy.rank(obs, info)
+    assert list(np.argsort(-probs, kind="stable")) == order
+    assert all(probs[a] >= probs[b] for a, b in zip(order, order[1:]))
+
+
+def test_learned_policy_adapts_a_tts_state_to_its_own():
+    """A tta/depth model runs on the tts env that `explore` builds by default."""
+    for m in list_models():
+        policy = load_policy(m["spec"], 0)
+        env = ExplorationEnv("sphere", state="tts", iou_stop=None, horizon=5)
+        obs, info = env.reset(seed=0)
+        assert 0 <= policy.act(obs, info) < 13
+
+
+def test_unknown_policies_name_the_choices():
+    with pytest.raises(PolicyError, match="heuristic"):
+        load_policy("nope")
+    with pytest.raises(PolicyError, match="bundled"):
+        load_policy("bundled:nope")
+    with pytest.raises(PolicyError, match="does not exist"):
+        load_policy("/nowhere/model.zip")
+
+
+def _mean_iou(spec: str, obj, steps: int, seeds=(0, 1)) -> float:
+    ious = []
+    for seed in seeds:
+        env = ExplorationEnv(obj, state="tts", iou_stop=None, horizon=steps)
+        policy = load_policy(spec, seed)
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        for _ in range(steps):
+            obs, _, term, trunc, info = env.step(policy.act(obs, info))
+            if term or trunc:
+                break
+        ious.append(info["iou"])
+        env.close()
+    return float(np.mean(ious))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy", sorted({"bundled:amb-tts", DEFAULT_POLICY}))
+@pytest.mark.parametrize("obj", ["sphere", "banana"])
+def test_bundled_amb_tts_beats_random(obj, policy):
+    try:
+        spec = load_object(obj)
+    except ObjectError:
+        pytest.skip(f"{obj} is not downloaded")
+    learned = _mean_iou(policy, spec, 1500)
+    rnd = _mean_iou("random", spec, 1500)
+    assert learned > rnd, (learned, rnd)
+
+
+def test_heuristic_explores_the_sphere():
+    """The hand-written explorer covers most of the sphere within 800 steps (seeded)."""
+    assert _mean_iou("heuristic", "sphere", 800, seeds=(0,)) > 0.6
