@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -67,17 +66,15 @@ def run_episode(job: Job) -> dict:
     state = job.state or policy_state(job.policy) or "tts"
     env = ExplorationEnv(spec, state=state, reward=job.reward, preset=job.preset, iou_stop=None, horizon=job.steps)
     policy = load_policy(job.policy, job.seed)
-    t0 = time.perf_counter()
     try:
         result = Session(env, policy, job.steps, job.seed).run()
     finally:
         env.close()
-    wall = time.perf_counter() - t0
-    chamfer = chamfer_l1_cm(spec.gt_points, result.points) if len(result.points) else float("inf")
+    chamfer = chamfer_l1_cm(spec.gt_points, result.points)
     if job.mesh_dir:
         write_artifacts(result, Path(job.mesh_dir) / f"{job.object}_{_safe(job.policy)}_{job.seed}", spec.gt_points)
     return dict(object=job.object, policy=job.policy, seed=job.seed, iou=float(result.iou or 0.0), chamfer_cm=chamfer,
-                steps_to_90=result.steps_to(0.9), steps=result.steps, wall_s=round(wall, 2),
+                steps_to_90=result.steps_to(0.9), steps=result.steps, wall_s=round(result.wall_s, 2),
                 curve=np.asarray([v or 0.0 for v in result.ious], dtype=np.float32))
 
 

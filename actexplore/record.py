@@ -51,24 +51,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from actexplore.session import Frame
+from actexplore.sim.sensor import GEL_OUTLINE
 
 if TYPE_CHECKING:
     import trimesh
 
 __all__ = ["GEL_OUTLINE", "RerunRecorder", "default_blueprint"]
 
-# Gel rectangle in the sensor frame: plane x = 0.022, centre (0.022, 0, 0.015),
-# 0.020 wide along y, 0.030 high along z. Closed strip (first corner repeated).
-GEL_OUTLINE = np.array(
-    [
-        [0.022, -0.010, 0.000],
-        [0.022, 0.010, 0.000],
-        [0.022, 0.010, 0.030],
-        [0.022, -0.010, 0.030],
-        [0.022, -0.010, 0.000],
-    ],
-    dtype=np.float32,
-)
 
 DEPTH_UNITS_PER_METRE = 1e6  # uint16 micrometres
 _DEPTH_MAX_UNITS = np.iinfo(np.uint16).max

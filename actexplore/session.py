@@ -131,7 +131,7 @@ class Session:
         self.result.ious.append(info["iou"])
         self.result.rewards.append(float(reward))
         reading = env.reading
-        frame = Frame(info["step"], reading.pose, reading.depth, env.new_points, reading.contact_area, float(reward), info["iou"], action)
+        frame = Frame(info["step"], reading.pose, reading.depth, info["new_points"], reading.contact_area, float(reward), info["iou"], action)
         for sink in self.sinks:
             sink.log_frame(frame)
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import Callable
 
-import numpy as np
 import trimesh
 
 from actexplore.objects import OBJECT_CENTRE, ObjectSpec

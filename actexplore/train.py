@@ -8,10 +8,8 @@ folder holds `model.zip`, `card.json`, `card.md`, `checkpoints/last.zip` (+ `las
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
-import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path

@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GEL_OUTLINE = np.array([[0.022, -0.010, 0.000], [0.022, 0.010, 0.000], [0.022, 0.010, 0.030], [0.022, -0.010, 0.030]], np.float32)
+from actexplore.pose import quaternion
+from actexplore.sim.sensor import GEL_OUTLINE
+
 MAX_CHUNKS = 48  # per client and session; older chunks are merged into one node beyond this
 POINT_SIZE_M = 0.0018
 
@@ -26,12 +28,6 @@ def time_colours(steps: np.ndarray, total: int) -> np.ndarray:
 
     t = np.clip(np.asarray(steps, float) / max(total, 1), 0.0, 1.0)
     return (colormaps["viridis"](t)[:, :3] * 255).astype(np.uint8)
-
-
-def _wxyz(rot: np.ndarray) -> np.ndarray:
-    import viser.transforms as vtf
-
-    return vtf.SO3.from_matrix(np.asarray(rot, np.float64)).wxyz
 
 
 @dataclass
@@ -60,6 +56,8 @@ class ClientState:
         self.handles: dict[str, object] = {}
         self.chunks: list = []
         self.sent = 0  # chunks of the session's list already shown
+        self.segs_sent = 0  # trajectory chunks already shown
+        self.dropdown = None  # the session picker in this client's GUI
 
 
 class LiveViewer:
@@ -167,7 +165,7 @@ class LiveViewer:
 
     def _options(self, state: ClientState) -> None:
         labels = ["(none)"] + [f"{v.label} [{k}]" for k, v in self.sessions.items()]
-        dd = getattr(state, "dropdown", None)
+        dd = state.dropdown
         if dd is None:
             return
         current = next((x for x in labels if state.session and x.endswith(f"[{state.session}]")), "(none)")
@@ -203,7 +201,7 @@ class LiveViewer:
             state.handles["ghost"] = scene.add_mesh_simple("/session/object", view.vertices, view.faces,
                                                            color=(200, 200, 215), opacity=0.25, flat_shading=False)
         sensor = scene.add_frame("/session/sensor", axes_length=0.02, axes_radius=0.0008, origin_radius=0.0015)
-        gel = scene.add_line_segments("/session/sensor/gel", np.stack([GEL_OUTLINE, np.roll(GEL_OUTLINE, -1, 0)], 1),
+        gel = scene.add_line_segments("/session/sensor/gel", np.stack([GEL_OUTLINE[:-1], GEL_OUTLINE[1:]], 1),
                                       colors=(255, 140, 0), thickness=0.0008)
         state.handles.update(sensor=sensor, gel=gel)
         self._options(state)
@@ -212,9 +210,8 @@ class LiveViewer:
     def _push(self, state: ClientState, view: SessionView) -> None:
         """Send the chunks this client has not seen yet (append-only) and move the sensor."""
         scene = state.client.scene
-        segs_sent = getattr(state, "segs_sent", 0)
-        if len(view.segments) > segs_sent:
-            segs = np.concatenate(view.segments[segs_sent:])
+        if len(view.segments) > state.segs_sent:
+            segs = np.concatenate(view.segments[state.segs_sent:])
             state.chunks.append(scene.add_line_segments(f"/session/trajectory/{len(state.chunks)}", segs,
                                                         colors=(230, 60, 60), thickness=0.0004))
             state.segs_sent = len(view.segments)
@@ -237,7 +234,7 @@ class LiveViewer:
                                                           point_shape="rounded"))
         if view.pose is not None and "sensor" in state.handles:
             state.handles["sensor"].position = view.pose[:3, 3]
-            state.handles["sensor"].wxyz = _wxyz(view.pose[:3, :3])
+            state.handles["sensor"].wxyz = quaternion(view.pose)
 
     def stop(self) -> None:
         self.server.stop()

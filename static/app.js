@@ -127,7 +127,7 @@ async function watch(id, index) {
   } else frame.srcdoc = "<p style='font:14px sans-serif'>live view disabled (--no-viewer)</p>";
   const s = await api(`/api/sessions/${id}`);
   showRow(pane, s);
-  if (TERMINAL.includes(s.status)) { $(".depth", pane.node).hidden = true; loadCurve(pane); return; }
+  if (TERMINAL.includes(s.status)) { loadCurve(pane); return; }
   pane.source = new EventSource(`/api/sessions/${id}/events`);
   pane.source.onmessage = ev => {
     const e = JSON.parse(ev.data);
@@ -140,17 +140,7 @@ async function watch(id, index) {
     }
   };
   const img = $(".depth", pane.node);
-  img.onload = () => { img.hidden = false; };
-  img.onerror = () => { img.hidden = true; };  // queued, or no live image any more
   pane.timer = setInterval(() => { img.src = `/api/sessions/${id}/depth.png?t=${Date.now()}`; }, 200);
-}
-
-// On first load, show what is happening: the newest live session, else the newest one.
-async function watchNewest() {
-  let rows;
-  try { rows = await api("/api/sessions"); } catch { return; }
-  const pick = rows.find(s => !TERMINAL.includes(s.status)) || rows[0];
-  if (pick && panes.length === 0) watch(pick.id, 0);
 }
 
 function showRow(pane, s) {
@@ -234,6 +224,6 @@ $("#train-form").addEventListener("submit", startTraining);
 $("#policy").addEventListener("change", policyChanged);
 $("#sessions").addEventListener("click", sessionAction);
 $("#jobs").addEventListener("click", jobAction);
-loadCatalog().then(refreshSessions).then(watchNewest);
+loadCatalog().then(refreshSessions);
 refreshJobs(); health();
 setInterval(refreshSessions, 1000); setInterval(refreshJobs, 1500); setInterval(health, 3000);

@@ -149,13 +149,11 @@ class ExplorationEnv(gym.Env):
     def _inside(self, pose: np.ndarray) -> bool:
         return bool(np.all(pose[:3, 3] >= self.workspace[0] - 1e-9) and np.all(pose[:3, 3] <= self.workspace[1] + 1e-9))
 
-    def _observe(self, reading: Reading) -> np.ndarray:
-        """Add a reading's points to the map and coverage; returns the (M, 3) points in new voxels."""
-        new = self.point_map.add(reading.points, -reading.pose[:3, 0])
+    def _observe(self, reading: Reading) -> None:
+        """Add a reading's points to the map and coverage; `new_points` holds the (M, 3) points in new voxels."""
+        self.new_points = self.point_map.add(reading.points, -reading.pose[:3, 0])
         if self.coverage is not None:
-            self.coverage.add(new)
-        self.new_points = new
-        return new
+            self.coverage.add(self.new_points)
 
     def step(self, action):
         action = int(action)

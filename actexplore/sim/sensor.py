@@ -36,6 +36,10 @@ def gel_pixel_centres() -> np.ndarray:
 
 
 PIXELS = gel_pixel_centres()
+# (5, 3) closed outline of the gel in the sensor frame (first corner repeated), m
+GEL_OUTLINE = (
+    GEL_CENTRE + np.array([[0, -1, -1], [0, 1, -1], [0, 1, 1], [0, -1, 1], [0, -1, -1]]) * [0, GEL_WIDTH / 2, GEL_HEIGHT / 2]
+).astype(np.float32)
 
 
 def raycasting_scene(mesh: trimesh.Trimesh) -> o3d.t.geometry.RaycastingScene:
