@@ -42,7 +42,7 @@ def test_launch_watch_and_download(server, page, tmp_path):
     page.wait_for_selector("#object option[value=banana]", state="attached")
     page.select_option("#object", "banana")
     page.select_option("#policy", "random")
-    page.fill("#steps", "4000")
+    page.fill("#steps", "12000")  # a run of ~15 s, so the page shows it running for many samples
     page.fill("#seed", "2")
     page.click("#launch")
     pane = page.locator(".pane").first
