@@ -77,7 +77,14 @@ async function refreshSessions() {
         (live ? '<button data-act="stop">stop</button>' : "") + '<button data-act="delete" title="delete">✕</button>';
     }
   });
-  for (const p of panes) if (p.id) { const s = rows.find(r => r.id === p.id); if (s && !p.source) showRow(p, s); }
+  for (const p of panes) if (p.id) {
+    const s = rows.find(r => r.id === p.id);
+    if (!s) continue;
+    if (p.source && TERMINAL.includes(s.status)) {  // the run ended; don't rely on the event stream to say so
+      p.source.close(); p.source = null; clearInterval(p.timer); loadCurve(p);
+    }
+    if (!p.source) showRow(p, s);
+  }
 }
 
 async function sessionAction(ev) {
