@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,7 +26,8 @@ def test_schemathesis_finds_no_server_errors(tmp_path):
         )
         report = out.stdout[-6000:] + out.stderr[-2000:]
         assert out.returncode == 0, report
-        assert "500" not in srv.log_text().split("Uvicorn running", 1)[-1].replace("500/", ""), srv.log_text()[-3000:]
+        served = srv.log_text().split("Uvicorn running", 1)[-1]
+        assert not re.search(r'HTTP/1\.1" 5\d\d ', served), srv.log_text()[-3000:]  # no 5xx status (ids may contain "500")
         assert srv.client.get("/healthz").status_code == 200
     finally:
         srv.stop()
