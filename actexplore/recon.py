@@ -107,3 +107,10 @@ def write_point_cloud(points: np.ndarray, path: str | Path) -> Path:
     )
     path.write_bytes(header.encode("ascii") + data.tobytes())
     return path
+
+
+def read_point_cloud(path: str | Path) -> np.ndarray:
+    """(N, 3) float64 points of a .ply written by `write_point_cloud`."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    return np.frombuffer(data[end:], dtype="<f8").reshape(-1, 3).copy()

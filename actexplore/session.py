@@ -44,7 +44,7 @@ class Sink(Protocol):
 
 @dataclass
 class SessionResult:
-    """What a session gathered: per-step IoU (index 0 is P_0), the observed cloud and the outcome."""
+    """What a session gathered: per-step IoU and sensor origin (index 0 is P_0, metres), the observed cloud and the outcome."""
 
     object: str
     policy: str
@@ -52,6 +52,7 @@ class SessionResult:
     config: dict
     ious: list[float | None] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
+    positions: list[list[float]] = field(default_factory=list)
     points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     towards_sensor: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     status: str = "running"  # running | finished | stopped | failed
@@ -131,6 +132,7 @@ class Session:
         self.result.ious.append(info["iou"])
         self.result.rewards.append(float(reward))
         reading = env.reading
+        self.result.positions.append([round(float(v), 5) for v in reading.pose[:3, 3]])
         frame = Frame(info["step"], reading.pose, reading.depth, info["new_points"], reading.contact_area, float(reward), info["iou"], action)
         for sink in self.sinks:
             sink.log_frame(frame)
@@ -159,7 +161,7 @@ def write_artifacts(result: SessionResult, out_dir: Path, gt_points: np.ndarray 
         "points": len(result.points),
         "wall_s": round(result.wall_s, 3),
         "config": result.config,
-        "per_step": {"iou": result.ious, "reward": result.rewards},
+        "per_step": {"iou": result.ious, "reward": result.rewards, "position": result.positions},
     }
     try:
         export_mesh(poisson_mesh(result.points, result.towards_sensor), out_dir / "mesh.ply")

@@ -11,6 +11,7 @@ import multiprocessing as mp
 import queue
 import threading
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
@@ -169,17 +170,19 @@ class WorkerPool:
                         break
                 else:
                     continue
-            except (EOFError, OSError):
+            except Exception:  # a broken channel (EOF, unpickling): the worker cannot report any more
+                traceback.print_exc()
                 break
             if message.get("type") == "done":
                 job.done = True
             try:
                 self.on_event(job, message)
             except Exception:  # a bad event must not kill the reader
-                import traceback
-
                 traceback.print_exc()
         proc.join(5)
+        if proc.is_alive():  # the channel broke while the worker runs on
+            self._kill(job)
+            proc.join(2)
         with self._cond:
             self.running.pop(job.id, None)
             self._cond.notify_all()

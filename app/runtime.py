@@ -78,7 +78,7 @@ class Runtime:
         if settings.viewer:
             from app.viewer import LiveViewer
 
-            self.viewer = LiveViewer(settings.viewer_host, settings.viewer_port)
+            self.viewer = LiveViewer(settings.viewer_host, settings.viewer_port, stored=self.stored_scene)
         self._objects_cache: list[dict] | None = None
         if settings.demo:
             self.start_demo()
@@ -213,6 +213,34 @@ class Runtime:
             self._finish_session(id, status="stopped", end_reason="stopped", error=None)
         return self.session_row(id)
 
+    def stored_scene(self, id: str) -> dict | None:
+        """A finished session's scene for `LiveViewer.replay`, read from its artifacts (None: nothing stored).
+
+        The points keep their order of touch; their steps are spread evenly over the run for the colours.
+        """
+        from actexplore.recon import read_point_cloud
+
+        row, out = self.store.get("sessions", id), self.session_dir(id)
+        if row is None or row["status"] not in TERMINAL or not (out / "pointcloud.ply").is_file():
+            return None
+        points = read_point_cloud(out / "pointcloud.ply")
+        try:
+            positions = json.loads((out / "metrics.json").read_text())["per_step"].get("position") or []
+        except (OSError, ValueError, KeyError):
+            positions = []
+        vertices = faces = None
+        try:  # the ghost, while the object can still be loaded
+            from actexplore.objects import load_object
+
+            spec = json.loads((out / "spec.json").read_text())
+            mesh = load_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0)).mesh
+            vertices, faces = np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32)
+        except Exception:
+            pass
+        return {"label": f"{row['object']} / {row['policy']}", "total_steps": row["steps"], "vertices": vertices,
+                "faces": faces, "points": points, "point_steps": np.linspace(0, row["step"] or 0, len(points)),
+                "origins": np.asarray(positions, np.float32).reshape(-1, 3)}
+
     def delete_session(self, id: str) -> None:
         self.session_row(id)
         if self.pool.is_live(id):
@@ -284,20 +312,25 @@ class Runtime:
     def _on_exit(self, job: Job, exitcode: int | None) -> None:
         if self.closing:
             return
-        if job.done:
+        table = "sessions" if job.kind == "session" else "training_jobs"
+        row = self.store.get(table, job.id)
+        if job.done and (row is None or row["status"] in TERMINAL):
             if job.kind == "session" and self.live.get(job.id):
                 self.live[job.id].points, self.live[job.id].towards = [], []  # artifacts are on disk
             return
         how = "was killed" if job.killed else f"exited with code {exitcode}" if exitcode is not None and exitcode >= 0 \
             else f"was killed by signal {-exitcode}" if exitcode is not None else "did not start"
+        if job.done:  # it reported, but the report could not be applied (see the server log)
+            how = f"reported its end but the server could not record it (exit code {exitcode})"
         tail = _tail(self.session_dir(job.id) / "worker.log" if job.kind == "session" else self.training_dir(job.id) / "log.txt", 5)
         error = f"worker process {how} before it finished" + (f"; last output: {tail}" if tail else "")
+        if row is None:
+            return
         if job.kind == "session":
-            if self.store.get("sessions", job.id) is None:
-                return
-            self._write_partial(job.id)
+            if not job.done:
+                self._write_partial(job.id)
             self._finish_session(job.id, status="failed", error=error, end_reason="error")
-        elif self.store.get("training_jobs", job.id) is not None:
+        else:
             self._finish_training(job.id, status="failed", error=error)
 
     def _write_partial(self, id: str) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import faulthandler
 import logging
+import signal
 
 from app.config import Settings
 
@@ -10,6 +12,8 @@ from app.config import Settings
 def serve(settings: Settings, log_level: str = "info") -> None:
     """Block serving until Ctrl-C / SIGTERM; live runs are then stopped and shown `interrupted`."""
     import uvicorn
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID` prints every thread's stack to the log
 
     from app.main import create_app
 

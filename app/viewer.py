@@ -4,6 +4,8 @@ A client picks its session through the websocket path (`ws://host:port/s/<id>`, 
 dashboard's iframe sets) or the "session" dropdown in the viser panel. Per session the scene
 has the object as a translucent ghost, the sensor (axes and gel outline), the trajectory and
 the cloud, all appended in chunks coloured by time of touch (never a full resend per frame).
+A finished session the viewer has not seen live (one from before a server restart) is rebuilt
+from its stored artifacts, without the sensor.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -44,6 +47,7 @@ class SessionView:
     segments: list = field(default_factory=list)  # [(K, 2, 3) float32]
     pose: np.ndarray | None = None
     last_origin: np.ndarray | None = None
+    replayed: bool = False  # rebuilt from stored artifacts (no live sensor pose)
     latencies_ms: deque = field(default_factory=lambda: deque(maxlen=2000))
     updates: int = 0
     first_update: float | None = None
@@ -63,7 +67,9 @@ class ClientState:
 class LiveViewer:
     """Wraps a viser.ViserServer; thread-safe (`apply` is called from the pool's reader threads)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080, stored: Callable[[str], dict | None] | None = None):
+        """`stored(id)` gives a finished session's stored scene (see `replay`) for a client that asks
+        for a session this viewer has not seen, e.g. one from before a server restart."""
         import matplotlib  # noqa: F401  (imported here, not on the first frame)
         import viser
 
@@ -74,11 +80,12 @@ class LiveViewer:
         self.server.initial_camera.position = (0.32, -0.32, 0.28)  # m; objects sit at (0, 0, 0.10)
         self.server.initial_camera.look_at = (0.0, 0.0, 0.10)
         self.server.scene.add_grid("/grid", width=0.4, height=0.4, cell_size=0.02, section_size=0.1)
+        self.stored = stored
         self.sessions: dict[str, SessionView] = {}
         self.clients: dict[int, ClientState] = {}
         self._lock = threading.RLock()
         self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(lambda c: self.clients.pop(c.client_id, None))
+        self.server.on_client_disconnect(self._disconnect)
 
     # -- sessions ---------------------------------------------------------------------------
 
@@ -118,6 +125,21 @@ class LiveViewer:
             view.first_update = view.first_update or view.last_update
             return latency
 
+    def replay(self, id: str, label: str, total_steps: int, vertices, faces, points: np.ndarray,
+               point_steps: np.ndarray, origins: np.ndarray) -> None:
+        """Rebuild a finished session's scene: ghost (vertices/faces may be None), (N, 3) points with
+        their (N,) steps, and the (T, 3) trajectory of sensor origins, metres."""
+        view = SessionView(id, label, total_steps, vertices, faces, replayed=True)
+        if len(points):
+            view.points, view.colours = [np.asarray(points, np.float32)], [time_colours(point_steps, total_steps)]
+        if len(origins) > 1:
+            origins = np.asarray(origins, np.float32)
+            view.segments, view.last_origin = [np.stack([origins[:-1], origins[1:]], axis=1)], origins[-1]
+        with self._lock:
+            self.sessions.setdefault(id, view)
+            for state in self.clients.values():
+                self._options(state)
+
     def drop_session(self, id: str) -> None:
         with self._lock:
             self.sessions.pop(id, None)
@@ -129,23 +151,31 @@ class LiveViewer:
 
     def update_hz(self, id: str) -> float | None:
         """Mean rate of live updates of a session so far, Hz."""
-        view = self.sessions.get(id)
-        if not view or view.updates < 2 or view.last_update == view.first_update:
-            return None
-        return (view.updates - 1) / (view.last_update - view.first_update)
+        with self._lock:
+            view = self.sessions.get(id)
+            if not view or view.updates < 2 or view.last_update == view.first_update:
+                return None
+            return (view.updates - 1) / (view.last_update - view.first_update)
 
     def latency_ms(self, id: str) -> float | None:
         """Median step-to-viewer latency of a session so far, ms."""
-        view = self.sessions.get(id)
-        return float(np.median(view.latencies_ms)) if view and view.latencies_ms else None
+        with self._lock:  # `apply` appends from a reader thread
+            view = self.sessions.get(id)
+            latencies = list(view.latencies_ms) if view else []
+        return float(np.median(latencies)) if latencies else None
 
     # -- clients ----------------------------------------------------------------------------
 
     def _connect(self, client) -> None:
+        wanted = self._requested(client)
+        if wanted is not None and wanted not in self.sessions and self.stored is not None:
+            scene = self.stored(wanted)  # disk reads: outside the lock
+            if scene is not None:
+                self.replay(wanted, **scene)
         with self._lock:
             state = ClientState(client)
             self.clients[client.client_id] = state
-            wanted = state.wanted = self._requested(client)
+            state.wanted = wanted
             state.dropdown = client.gui.add_dropdown("session", options=["(none)"], initial_value="(none)")
             state.dropdown.on_update(lambda _: self._pick(state, state.dropdown.value))
             self._options(state)
@@ -153,6 +183,10 @@ class LiveViewer:
                 wanted = list(self.sessions)[-1]
             if wanted in self.sessions:
                 self._show(state, wanted)
+
+    def _disconnect(self, client) -> None:
+        with self._lock:
+            self.clients.pop(client.client_id, None)
 
     def _requested(self, client) -> str | None:
         """The session named by the websocket path /s/<id> (set by the dashboard's iframe)."""
@@ -200,10 +234,11 @@ class LiveViewer:
         if view.vertices is not None:
             state.handles["ghost"] = scene.add_mesh_simple("/session/object", view.vertices, view.faces,
                                                            color=(200, 200, 215), opacity=0.25, flat_shading=False)
-        sensor = scene.add_frame("/session/sensor", axes_length=0.02, axes_radius=0.0008, origin_radius=0.0015)
-        gel = scene.add_line_segments("/session/sensor/gel", np.stack([GEL_OUTLINE[:-1], GEL_OUTLINE[1:]], 1),
-                                      colors=(255, 140, 0), thickness=0.0008)
-        state.handles.update(sensor=sensor, gel=gel)
+        if not view.replayed:
+            sensor = scene.add_frame("/session/sensor", axes_length=0.02, axes_radius=0.0008, origin_radius=0.0015)
+            gel = scene.add_line_segments("/session/sensor/gel", np.stack([GEL_OUTLINE[:-1], GEL_OUTLINE[1:]], 1),
+                                          colors=(255, 140, 0), thickness=0.0008)
+            state.handles.update(sensor=sensor, gel=gel)
         self._options(state)
         self._push(state, view)
 

@@ -59,6 +59,8 @@ def test_session_runs_to_finished_with_valid_artifacts(server, finished, tmp_pat
     rows = list(csv.DictReader(io.StringIO(server.client.get(f"{base}/metrics", params={"format": "csv"}).text)))
     assert len(rows) == 301 and float(rows[-1]["iou"]) == pytest.approx(s["iou"], abs=1e-5)
     assert [int(r["step"]) for r in rows] == list(range(301))
+    start = [float(rows[0][k]) for k in ("x_m", "y_m", "z_m")]  # P_0: on the banana's +x side, at its centre height
+    assert start[0] > 0 and abs(start[2] - 0.10) < 0.03, start
 
     r = server.client.get(f"{base}/pointcloud.ply")
     assert r.status_code == 200

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 
 import numpy as np
 import pytest
@@ -37,8 +38,14 @@ def page():
         browser.close()
 
 
-@pytest.mark.xfail(strict=False, reason="known intermittent stall: about 1 run in 3 the launched session stays "
-                   "'running' in the page after its steps are done (under investigation, see the issue note)")
+def _server_side(server) -> str:
+    """The server's own view of the sessions and the log tails, for a failure message."""
+    rows = server.client.get("/api/sessions").json()
+    logs = [(p.name, p.read_text(errors="replace")[-1500:]) for p in server.data_dir.glob("sessions/*/worker.log")]
+    return f"server rows: {[(r['id'], r['status'], r['step'], r['error']) for r in rows]}; worker logs: {logs}; " \
+           f"server log: {server.log_text()[-3000:]}"
+
+
 def test_launch_watch_and_download(server, page, tmp_path):
     page.goto(server.url + "/")
     page.wait_for_selector("#object option[value=banana]", state="attached")
@@ -51,14 +58,15 @@ def test_launch_watch_and_download(server, page, tmp_path):
     pane.locator(".status.st-running").wait_for(timeout=120_000)
 
     ious: list[float] = []
-    for _ in range(1200):  # sample the IoU shown in the page until the run ends (a bail-out, not a timing test)
+    deadline = time.monotonic() + 300  # a bail-out for a loaded machine, not a timing test
+    while time.monotonic() < deadline:  # sample the IoU shown in the page until the run ends
         text = pane.locator(".iou").inner_text()
         if text != "-":
             ious.append(float(text))
         if "finished" in pane.locator(".status").inner_text():
             break
         page.wait_for_timeout(100)
-    assert "finished" in pane.locator(".status").inner_text()
+    assert "finished" in pane.locator(".status").inner_text(), _server_side(server)
     assert len(set(ious)) >= 3 and ious == sorted(ious) and ious[-1] > ious[0], ious
 
     # the session list shows it finished with its IoU
@@ -91,3 +99,34 @@ def test_launch_watch_and_download(server, page, tmp_path):
     # offline: every request the page made went to this machine
     assert all(u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")) for u in page.requests), \
         [u for u in page.requests if not u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:"))]
+
+
+def _viewer_shot(page, srv, session: str) -> np.ndarray:
+    """(H, W, 3) screenshot of the viser client asking for `session` by its websocket path."""
+    from PIL import Image
+
+    ws = f"ws://127.0.0.1:{srv.viewer_port}/s/{session}"
+    page.goto(f"http://127.0.0.1:{srv.viewer_port}/?websocket={ws}&hideViserLogo")
+    canvas = page.locator("canvas").first
+    canvas.wait_for(timeout=60_000)
+    page.wait_for_timeout(3000)
+    return np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB")).astype(int)
+
+
+def test_viewer_rebuilds_a_finished_session_after_a_restart(tmp_path, page):
+    data = tmp_path / "data"
+    first = Server(data).start()
+    try:
+        done = first.wait_session(first.create_session(object="sphere", steps=300)["id"])
+    finally:
+        first.stop()
+    assert done["status"] == "finished"
+    second = Server(data).start()
+    try:
+        replayed, empty = _viewer_shot(page, second, done["id"]), _viewer_shot(page, second, "nosuchsession")
+    finally:
+        second.stop()
+    # the ghost sphere, the touched points and the trajectory cover ~0.5 % of the view (the live
+    # scene of the same session differs from the empty one by as much); the empty scene is grid only
+    changed = np.abs(replayed - empty).sum(axis=2) > 30
+    assert changed.mean() > 0.002, changed.mean()

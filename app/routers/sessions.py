@@ -25,7 +25,7 @@ _mesh_lock = threading.Lock()
 
 
 class MetricsOut(BaseModel):
-    """metrics.json of a session: summary plus per_step {iou: [...], reward: [...]} (index 0 = first touch)."""
+    """metrics.json of a session: summary plus per_step {iou, reward, position: [[x, y, z] m]} (index 0 = first touch)."""
 
     model_config = ConfigDict(extra="allow")
     status: str
@@ -78,17 +78,19 @@ def _artifact(rt: Runtime, session_id: str, name: str):
 @router.get("/{session_id}/metrics", response_model=MetricsOut,
             responses={**E404, **E409, 200: {"content": {"text/csv": {}}, "description": "json, or csv with ?format=csv"}})
 def get_metrics(session_id: str, format: Literal["json", "csv"] = "json", rt: Runtime = Depends(get_runtime)):
-    """Summary and per-step IoU/reward; `?format=csv` gives columns step, iou, reward."""
+    """Summary and per-step IoU/reward/sensor origin; `?format=csv` gives columns step, iou, reward, x_m, y_m, z_m."""
     _, path = _artifact(rt, session_id, "metrics.json")
     metrics = json.loads(path.read_text())
     if format == "json":
         return metrics
     out = io.StringIO()
     writer = csv.writer(out)
-    writer.writerow(["step", "iou", "reward"])
+    writer.writerow(["step", "iou", "reward", "x_m", "y_m", "z_m"])
     per = metrics["per_step"]
+    positions = per.get("position") or []  # absent in the partial artifacts of a crashed worker
     for i, (iou, reward) in enumerate(zip(per["iou"], per["reward"])):
-        writer.writerow([i, "" if iou is None else f"{iou:.6f}", f"{reward:.6f}"])
+        xyz = positions[i] if i < len(positions) else ["", "", ""]
+        writer.writerow([i, "" if iou is None else f"{iou:.6f}", f"{reward:.6f}", *xyz])
     return Response(out.getvalue(), media_type="text/csv",
                     headers={"Content-Disposition": f'attachment; filename="{session_id}-metrics.csv"'})
 
