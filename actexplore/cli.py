@@ -125,10 +125,25 @@ def train(
             raise ValueError(f"state must be one of {', '.join(STATES)} and reward one of {', '.join(REWARDS)}")
     except ValueError as exc:
         fail(str(exc))
-    bar = tqdm(total=steps, desc=out.name, unit="step", dynamic_ncols=True, smoothing=0.05)
+    bar = None  # PPO's bar, opened at its first step (after the imitation bar, with --bc-steps)
+    imitation = None
     shown = {"n": 0}
 
     def progress(st: dict) -> None:
+        nonlocal bar, imitation
+        if st.get("phase") == "imitation":
+            if imitation is None:
+                imitation = tqdm(total=st["bc_total"], desc=f"{out.name} imitation", unit="step", dynamic_ncols=True, smoothing=0.05)
+            imitation.update(st["bc_step"] - imitation.n)
+            if st["bc_step"] >= st["bc_total"]:
+                imitation.set_postfix(fit_epoch=f"{st['bc_epoch']}/{st['bc_epochs']}")
+            return
+        if imitation is not None:
+            imitation.close()
+            imitation = None
+        if bar is None:
+            bar = tqdm(total=steps, desc=out.name, unit="step", dynamic_ncols=True, smoothing=0.05, initial=min(st["steps"], steps))
+            shown["n"] = min(st["steps"], steps)
         done = min(st["steps"], steps)
         if done - shown["n"] >= 256 or done == steps:
             bar.update(done - shown["n"])
@@ -136,16 +151,23 @@ def train(
             if st.get("mean_iou") is not None:
                 bar.set_postfix(iou=f"{st['mean_iou']:.3f}", eps=st.get("episodes", 0))
 
+    def close_bars() -> None:
+        for b in (imitation, bar):
+            if b is not None:
+                b.close()
+
     try:
         card = run_training(cfg, out, resume=resume, progress=progress, command="actexplore " + " ".join(sys.argv[1:]))
     except KeyboardInterrupt:
-        bar.close()
-        typer.secho(f"interrupted: checkpoint kept at {out / 'checkpoints' / 'last.zip'} (resume with --resume)", fg=typer.colors.YELLOW, err=True)
+        close_bars()
+        ckpt = out / "checkpoints" / "last.zip"
+        typer.secho(f"interrupted: checkpoint kept at {ckpt} (resume with --resume)" if ckpt.is_file()
+                    else "interrupted during imitation: no checkpoint was written", fg=typer.colors.YELLOW, err=True)
         raise typer.Exit(130)
     except (FileNotFoundError, ValueError) as exc:
-        bar.close()
+        close_bars()
         fail(str(exc))
-    bar.close()
+    close_bars()
     iou = card["final_train_iou"]
     typer.echo(f"trained {card['steps']} steps in {card['wall_min']} min; final training IoU "
                f"{'n/a' if iou is None else f'{100 * iou:.1f} %'}; wrote {out}")
@@ -153,7 +175,8 @@ def train(
 
 @app.command()
 def evaluate(
-    objects: str = typer.Option(",".join(("can", "banana", "strawberry", "hammer", "drill", "clamp", "mustard", "scissors", "pear")), "--objects"),
+    objects: str = typer.Option(",".join(("can", "banana", "strawberry", "hammer", "drill", "clamp", "mustard", "scissors", "pear")), "--objects",
+                                help="comma-separated catalog objects or procedural shapes (e.g. the validation shapes of actexplore/shapes.py)"),
     policies: str = typer.Option("bundled:amb-tts,bundled:amb-tta,heuristic,random", "--policies", help="comma-separated policy specs"),
     seeds: int = typer.Option(5, "--seeds", min=1),
     steps: int = typer.Option(5000, "--steps", min=1),
@@ -168,12 +191,14 @@ def evaluate(
     """Run every policy on every object for --seeds seeds (90 % stop off); write results.csv, table.md, iou_vs_steps.png."""
     from actexplore.evaluate import evaluate as run_evaluation
     from actexplore.policies import PolicyError, load_policy
+    from actexplore.shapes import ALL_SHAPES
 
     object_list = [o.strip() for o in objects.split(",") if o.strip()]
     policy_list = [p.strip() for p in policies.split(",") if p.strip()]
     try:
         for name in object_list:
-            load_object(name, objects_dir)
+            if name not in ALL_SHAPES:
+                load_object(name, objects_dir)
         for spec in policy_list:
             load_policy(spec, 0)
     except (ObjectError, PolicyError) as exc:

@@ -61,8 +61,9 @@ def run_episode(job: Job) -> dict:
     from actexplore.objects import load_object
     from actexplore.policies import load_policy, policy_state
     from actexplore.session import Session, write_artifacts
+    from actexplore.shapes import ALL_SHAPES, shape
 
-    spec = load_object(job.object, Path(job.objects_dir) if job.objects_dir else None)
+    spec = shape(job.object) if job.object in ALL_SHAPES else load_object(job.object, Path(job.objects_dir) if job.objects_dir else None)
     state = job.state or policy_state(job.policy) or "tts"
     env = ExplorationEnv(spec, state=state, reward=job.reward, preset=job.preset, iou_stop=None, horizon=job.steps)
     policy = load_policy(job.policy, job.seed)

@@ -1,13 +1,18 @@
-"""Procedural training shapes beyond the paper's sphere and cube, as placed ObjectSpecs.
+"""Procedural shapes beyond the paper's sphere and cube, as placed ObjectSpecs.
 
 Every shape is a closed trimesh in metres with its bounding-box centre at (0, 0, 0.10) m,
-like the catalog's objects. They are meant for training only: evaluation uses unseen YCB objects.
+like the catalog's objects. `SHAPES` are for training: primitives, a torus and six seeded random
+superquadrics (90-450 cm^2). `VALIDATION_SHAPES` are never trained on: they are where choices
+about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
+evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2).
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Callable
 
+import numpy as np
 import trimesh
 
 from actexplore.objects import OBJECT_CENTRE, ObjectSpec
@@ -24,27 +29,63 @@ def _torus() -> trimesh.Trimesh:
     return mesh
 
 
+def _superellipsoid(extents: tuple[float, float, float], exponent: float) -> trimesh.Trimesh:
+    """|x/a|^(2/e) + |y/b|^(2/e) + |z/c|^(2/e) = 1 with half-extents a, b, c (m): e < 1 boxy, e > 1 pinched."""
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=1.0)
+    v = mesh.vertices
+    mesh.vertices = np.sign(v) * np.abs(v) ** exponent * np.asarray(extents) / 2
+    return mesh
+
+
+def superquadric_parameters(index: int) -> tuple[tuple[float, float, float], float]:
+    """Extents (m, 0.04-0.16 per axis) and exponent (0.3 boxy to 1.7 pinched) of training superquadric `index`."""
+    rng = np.random.default_rng(1000 + index)
+    return tuple(float(v) for v in rng.uniform(0.04, 0.16, 3)), float(rng.uniform(0.3, 1.7))
+
+
+def _superquadric(index: int) -> trimesh.Trimesh:
+    return _superellipsoid(*superquadric_parameters(index))
+
+
 SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "cylinder": lambda: trimesh.creation.cylinder(radius=0.035, height=0.10, sections=64),
     "capsule": lambda: trimesh.creation.capsule(height=0.06, radius=0.02, count=(32, 32)),
     "ellipsoid": _ellipsoid,
     "plate": lambda: trimesh.creation.box(extents=(0.08, 0.015, 0.06)),
     "torus": _torus,
+    **{f"superquadric-{i}": partial(_superquadric, i) for i in range(6)},
 }
 
 
+VALIDATION_SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
+    "tall-box": lambda: trimesh.creation.box(extents=(0.06, 0.08, 0.18)),
+    "wide-cylinder": lambda: trimesh.creation.cylinder(radius=0.05, height=0.12, sections=96),
+    "boxy-blob": lambda: _superellipsoid((0.12, 0.06, 0.08), 0.4),
+    "pinched-blob": lambda: _superellipsoid((0.08, 0.07, 0.10), 1.6),
+    "long-bar": lambda: trimesh.creation.capsule(height=0.14, radius=0.015, count=(32, 32)),
+}
+ALL_SHAPES = {**SHAPES, **VALIDATION_SHAPES}
+
+
 def shape(name: str) -> ObjectSpec:
-    """A procedural shape by name, placed at OBJECT_CENTRE."""
-    if name not in SHAPES:
-        raise ValueError(f"unknown procedural shape {name!r}; shapes are {', '.join(SHAPES)}")
-    mesh = SHAPES[name]()
+    """A procedural shape (training or validation) by name, placed at OBJECT_CENTRE."""
+    if name not in ALL_SHAPES:
+        raise ValueError(f"unknown procedural shape {name!r}; shapes are {', '.join(ALL_SHAPES)}")
+    mesh = ALL_SHAPES[name]()
     mesh.apply_translation(OBJECT_CENTRE - mesh.bounds.mean(axis=0))
     return ObjectSpec(name, "primitive", mesh)
 
 
 def resolve_objects(names: list[str]) -> list:
-    """Env `object` entries for names: procedural shapes become ObjectSpecs, others stay catalog names."""
+    """Training-env `object` entries: training shapes become ObjectSpecs, others stay catalog names.
+
+    Raises ValueError for a validation shape: those are never trained on.
+    """
+    held_out = [n for n in names if n in VALIDATION_SHAPES]
+    if held_out:
+        raise ValueError(f"{', '.join(held_out)}: validation shapes are held out from training; "
+                         f"training shapes are {', '.join(SHAPES)}")
     return [shape(n) if n in SHAPES else n for n in names]
 
 
-__all__ = ["SHAPES", "resolve_objects", "shape"]
+__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "resolve_objects", "shape"]

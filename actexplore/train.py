@@ -162,61 +162,111 @@ def build_model(cfg: TrainConfig, env, tensorboard_log: str | None):
     return PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, **common)
 
 
-def collect_demonstrations(cfg: TrainConfig, steps: int) -> dict:
-    """Run the heuristic on the training objects for `steps` env steps; pooled states, actions and returns."""
+BC_CHECK_EVERY = 200  # heuristic steps between progress/stop checks while collecting demonstrations
+BC_CHECK_BATCHES = 64  # minibatches between stop checks while fitting (and after every epoch)
+
+
+def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, int], None] | None = None) -> dict:
+    """Run the heuristic on the training objects for `steps` env steps; pooled states, actions and returns.
+
+    `tick(steps_done, episodes_done)` is called before the first step, every BC_CHECK_EVERY steps, after every
+    episode and at the end; an exception it raises stops the roll-out (the env is closed, nothing is returned).
+    """
     from actexplore.policies.heuristic import HeuristicPolicy
 
-    env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon}), 0)()
     pool = PooledFlatten(cfg.pool)
     feats, actions, returns = [], [], []
     episode = 0
-    with torch.no_grad():
-        while len(actions) < steps:
-            policy = HeuristicPolicy(seed=cfg.seed * 1000 + episode)
-            obs, info = env.reset(seed=cfg.seed * 1000 + episode)
-            rewards = []
-            while True:
-                action = policy.act(obs, info)
-                feats.append(pool(torch.as_tensor(obs[None])).numpy()[0].astype(np.float16))
-                actions.append(action)
-                obs, reward, term, trunc, info = env.step(action)
-                rewards.append(reward)
-                if term or trunc or len(actions) >= steps:
-                    break
-            ret, out = 0.0, []
-            for r in reversed(rewards):
-                ret = r + cfg.gamma * ret
-                out.append(ret)
-            returns.extend(reversed(out))
-            episode += 1
-    env.close()
+    env = None
+    try:
+        if tick is not None:
+            tick(0, 0)
+        env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon}), 0)()
+        with torch.no_grad():
+            while len(actions) < steps:
+                policy = HeuristicPolicy(seed=cfg.seed * 1000 + episode)
+                obs, info = env.reset(seed=cfg.seed * 1000 + episode)
+                rewards = []
+                while True:
+                    action = policy.act(obs, info)
+                    feats.append(pool(torch.as_tensor(obs[None])).numpy()[0].astype(np.float16))
+                    actions.append(action)
+                    obs, reward, term, trunc, info = env.step(action)
+                    rewards.append(reward)
+                    if term or trunc or len(actions) >= steps:
+                        break
+                    if tick is not None and len(actions) % BC_CHECK_EVERY == 0:
+                        tick(len(actions), episode)
+                ret, out = 0.0, []
+                for r in reversed(rewards):
+                    ret = r + cfg.gamma * ret
+                    out.append(ret)
+                returns.extend(reversed(out))
+                episode += 1
+                if tick is not None:
+                    tick(len(actions), episode)
+    finally:
+        if env is not None:
+            env.close()
     return dict(features=np.stack(feats), actions=np.asarray(actions), returns=np.asarray(returns, dtype=np.float32), episodes=episode)
 
 
-def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig) -> dict:
-    """Behaviour cloning of the actor (cross-entropy) and regression of the critic on the demonstration returns."""
+def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig, tick: Callable[[int], None] | None = None) -> dict:
+    """Behaviour cloning of the actor (cross-entropy) and regression of the critic on the demonstration returns.
+
+    `tick(epochs_done)` is called before the first epoch, every BC_CHECK_BATCHES minibatches and after every
+    epoch; an exception it raises stops the fitting (the model is then half-fitted: do not save it).
+    """
     policy = model.policy
     params = list(policy.mlp_extractor.parameters()) + list(policy.action_net.parameters()) + list(policy.value_net.parameters())
     optim = torch.optim.Adam(params, lr=1e-3)
-    x = torch.as_tensor(demos["features"].astype(np.float32))
+    x = torch.as_tensor(demos["features"])  # float16; each minibatch is cast to float32 (no float32 copy of it all)
     y = torch.as_tensor(demos["actions"], dtype=torch.long)
     v = torch.as_tensor(demos["returns"])
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(y)
-    for _ in range(cfg.bc_epochs):
+    if tick is not None:
+        tick(0)
+    for epoch in range(cfg.bc_epochs):
         perm = torch.randperm(n, generator=gen)
-        for i in range(0, n, 256):
+        for b, i in enumerate(range(0, n, 256)):
+            if tick is not None and b and b % BC_CHECK_BATCHES == 0:
+                tick(epoch)
             idx = perm[i : i + 256]
-            latent_pi, latent_vf = policy.mlp_extractor(x[idx])
+            latent_pi, latent_vf = policy.mlp_extractor(x[idx].float())
             logits = policy.action_net(latent_pi)
             loss = nn.functional.cross_entropy(logits, y[idx]) + 0.5 * nn.functional.mse_loss(policy.value_net(latent_vf).squeeze(-1), v[idx])
             optim.zero_grad()
             loss.backward()
             optim.step()
+        if tick is not None:
+            tick(epoch + 1)
     with torch.no_grad():
-        latent_pi, _ = policy.mlp_extractor(x[:20000])
+        latent_pi, _ = policy.mlp_extractor(x[:20000].float())
         acc = float((policy.action_net(latent_pi).argmax(-1) == y[:20000]).float().mean())
     return dict(bc_samples=n, bc_episodes=demos["episodes"], bc_accuracy=round(acc, 4))
+
+
+def imitate(model, cfg: TrainConfig, state: dict, progress: Callable[[dict], None] | None = None,
+            wall_s: Callable[[], float] | None = None) -> dict:
+    """The imitation phase: collect `cfg.bc_steps` heuristic steps, then fit `model` to them; returns the card's `pretraining`.
+
+    Progress goes through `progress(state)` like the PPO phase's, with state["phase"] = "imitation",
+    state["bc_step"] / state["bc_total"] (demonstration steps), state["bc_episodes"] and
+    state["bc_epoch"] / state["bc_epochs"] (fitting); state["steps"] (PPO steps) stays as it is.
+    An exception raised by `progress` (a cancel, Ctrl-C) ends the phase at once and propagates.
+    """
+    state.update(phase="imitation", bc_step=0, bc_total=cfg.bc_steps, bc_episodes=0, bc_epoch=0, bc_epochs=cfg.bc_epochs)
+
+    def report(**changes) -> None:
+        state.update(changes)
+        if wall_s is not None:
+            state["wall_s"] = wall_s()
+        if progress is not None:
+            progress(state)
+
+    demos = collect_demonstrations(cfg, cfg.bc_steps, lambda done, episodes: report(bc_step=done, bc_episodes=episodes))
+    return pretrain_from_demonstrations(model, demos, cfg, lambda epochs: report(bc_epoch=epochs))
 
 
 def load_algorithm(path: str | Path, env=None):
@@ -331,7 +381,10 @@ def train(
 ) -> dict:
     """Train to `cfg.steps` total steps; returns the card. Resumes from out/checkpoints/last.zip if asked.
 
-    A crash or Ctrl-C saves checkpoints/last.zip before the exception propagates.
+    `progress(state)` is called during the imitation phase (`cfg.bc_steps` > 0; state["phase"] ==
+    "imitation", see `imitate`) and on every PPO step (state["phase"] == "ppo"); an exception it raises
+    stops the run. A crash or Ctrl-C during PPO saves checkpoints/last.zip before the exception
+    propagates; one during imitation propagates without writing a checkpoint or model.
     """
     import stable_baselines3
     import sb3_contrib
@@ -358,7 +411,10 @@ def train(
         else:
             model = build_model(cfg, env, tb)
             if cfg.bc_steps > 0 and not cfg.lstm:
-                state["bc"] = pretrain_from_demonstrations(model, collect_demonstrations(cfg, cfg.bc_steps), cfg)
+                # a stop here (progress raising) propagates before any checkpoint: no model of a half-done imitation
+                wall0 = state.get("wall_s", 0.0)
+                state["bc"] = imitate(model, cfg, state, progress, lambda: wall0 + time.perf_counter() - t0)
+        state["phase"] = "ppo"
         callback = _callback_class()(cfg, out, state, progress, t0)
         remaining = cfg.steps - int(model.num_timesteps)
         status = "finished"
@@ -450,4 +506,4 @@ def card_markdown(card: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["PooledDepth", "TrainConfig", "card_markdown", "load_algorithm", "save_checkpoint", "train", "write_card"]
+__all__ = ["PooledDepth", "TrainConfig", "card_markdown", "imitate", "load_algorithm", "save_checkpoint", "train", "write_card"]

@@ -53,11 +53,17 @@ class LiveSession:
 
 @dataclass
 class LiveTraining:
+    """In-memory state of a live training job; `phase` is "imitation" (with bc_steps) then "ppo"."""
+
     status: str = "queued"
     step: int = 0
     total: int = 0
     mean_iou: float | None = None
     started: float | None = None
+    phase: str | None = None
+    phase_step: int | None = None
+    phase_total: int | None = None
+    phase_started: float | None = None
     last_db: float = 0.0
     version: int = 0
 
@@ -357,7 +363,7 @@ class Runtime:
         objects = [self.resolve_object(o) for o in req.objects]
         id = uuid.uuid4().hex[:12]
         config = {"state": req.state, "reward": req.reward, "steps": req.steps, "objects": [o["path"] or o["name"] for o in objects],
-                  "seed": req.seed, "horizon": req.horizon, "envs": req.envs, "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}
+                  "seed": req.seed, "horizon": req.horizon, "envs": req.envs, "bc_steps": req.bc_steps, "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}
         row = {"id": id, "status": "queued", "config": {**req.model_dump(), "objects": [o["name"] for o in objects]},
                "step": 0, "total": req.steps, "mean_iou": None, "model_id": None, "error": None,
                "started": None, "finished": None, "worker_pid": None}
@@ -379,13 +385,14 @@ class Runtime:
             raise NotFound(f"unknown training job {id!r}")
         live = self.live_training.get(id)
         if live is not None and row["status"] not in TERMINAL:
-            row.update(step=live.step, mean_iou=live.mean_iou)
+            row.update(step=live.step, mean_iou=live.mean_iou, phase=live.phase, phase_step=live.phase_step,
+                       phase_total=live.phase_total)
             if live.status not in TERMINAL:
                 row["status"] = live.status
         row["progress"] = min(1.0, row["step"] / row["total"]) if row["total"] else 0.0
         row["eta_s"] = None
-        if row["status"] == "running" and live and live.started and row["step"] > 0:
-            row["eta_s"] = round((time.time() - live.started) * (row["total"] - row["step"]) / row["step"], 1)
+        if row["status"] == "running" and live and live.phase_started and live.phase_step:
+            row["eta_s"] = round((time.time() - live.phase_started) * (live.phase_total - live.phase_step) / live.phase_step, 1)
         row["queue_position"] = self.pool.position(id) if row["status"] == "queued" else None
         row["log_tail"] = _tail(self.training_dir(id) / "log.txt", 20).splitlines()
         return row
@@ -408,6 +415,7 @@ class Runtime:
         if live is not None:
             changes.setdefault("step", live.step)
             changes.setdefault("mean_iou", live.mean_iou)
+            changes.update(phase=live.phase, phase_step=live.phase_step, phase_total=live.phase_total)
         self.store.update("training_jobs", id, **changes)
         if live is not None:
             live.status = changes["status"]
@@ -422,6 +430,9 @@ class Runtime:
             live.status, live.started = "running", time.time()
             self.store.update("training_jobs", id, status="running", started=live.started, worker_pid=msg["pid"])
         elif kind == "progress":
+            if msg.get("phase") != live.phase:
+                live.phase, live.phase_started = msg.get("phase"), time.time()
+            live.phase_step, live.phase_total = msg.get("phase_step"), msg.get("phase_total")
             live.step = int(msg.get("step") or msg.get("timesteps") or live.step)
             if msg.get("mean_iou") is not None:
                 live.mean_iou = float(msg["mean_iou"])
@@ -429,7 +440,8 @@ class Runtime:
             now = time.monotonic()
             if now - live.last_db >= DB_WRITE_INTERVAL_S:
                 live.last_db = now
-                self.store.update("training_jobs", id, step=live.step, mean_iou=live.mean_iou)
+                self.store.update("training_jobs", id, step=live.step, mean_iou=live.mean_iou, phase=live.phase,
+                                  phase_step=live.phase_step, phase_total=live.phase_total)
         elif kind == "done":
             status = "cancelled" if msg["status"] == "stopped" else msg["status"]
             model_id = None

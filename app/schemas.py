@@ -101,6 +101,10 @@ class TrainingCreate(Strict):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     horizon: int | None = Field(None, ge=16, le=100_000, description="episode length, steps (default: the library's)")
     envs: int | None = Field(None, ge=1, le=16, description="env processes (default: the library's)")
+    bc_steps: int = Field(0, ge=0, le=100_000, description=(
+        "imitation steps: first run the heuristic on the objects for this many steps and fit the policy to it "
+        "(phase 'imitation'), then `steps` of PPO. Default 0: pure PPO, no imitation. At most 100,000 "
+        "(the demonstrations are kept in memory, ~3 KB a step; the CLI's recipe uses 50,000)"))
 
 
 class TrainingOut(BaseModel):
@@ -110,7 +114,7 @@ class TrainingOut(BaseModel):
     step: int
     total: int
     progress: float = Field(description="0..1")
-    eta_s: float | None
+    eta_s: float | None = Field(description="seconds left in the current phase, from its rate so far")
     mean_iou: float | None
     model_id: str | None
     error: str | None
@@ -120,6 +124,10 @@ class TrainingOut(BaseModel):
     worker_pid: int | None
     queue_position: int | None
     log_tail: list[str]
+    phase: Literal["imitation", "ppo"] | None = Field(
+        None, description="phase of the latest progress: 'imitation' (only with bc_steps > 0), then 'ppo'; None before any")
+    phase_step: int | None = Field(None, description="progress within the phase: demonstration steps (imitation) or PPO steps")
+    phase_total: int | None = Field(None, description="bc_steps (imitation) or steps (ppo)")
 
 
 class ViewerOut(BaseModel):

@@ -77,7 +77,7 @@ class LiveViewer:
         self.server = viser.ViserServer(host=host, port=port, label="actexplore", verbose=False)
         self.host, self.port = host, self.server.get_port()
         self.server.scene.set_up_direction("+z")
-        self.server.initial_camera.position = (0.32, -0.32, 0.28)  # m; objects sit at (0, 0, 0.10)
+        self.server.initial_camera.position = (0.22, -0.22, 0.20)  # m; objects sit at (0, 0, 0.10), up to ~0.2 m
         self.server.initial_camera.look_at = (0.0, 0.0, 0.10)
         self.server.scene.add_grid("/grid", width=0.4, height=0.4, cell_size=0.02, section_size=0.1)
         self.stored = stored

@@ -196,9 +196,15 @@ async function startTraining(ev) {
   ev.preventDefault();
   $("#train-error").textContent = "";
   const objects = [...$("#t-objects").selectedOptions].map(o => o.value);
-  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, objects };
+  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, bc_steps: +$("#t-bc").value || 0, objects };
   try { await api("/api/training-jobs", { method: "POST", body: JSON.stringify(body) }); refreshJobs(); }
   catch (e) { $("#train-error").textContent = e.message; }
+}
+
+// "imitation 300/600 · " while it imitates the heuristic, "ppo · " once PPO runs (the step/total that follow are PPO's)
+function jobPhase(j) {
+  if (!j.phase) return "";
+  return j.phase === "imitation" ? `<b>imitation</b> ${j.phase_step}/${j.phase_total} demo steps · ` : "<b>ppo</b> · ";
 }
 
 let finishedJobs = new Set();
@@ -208,7 +214,7 @@ async function refreshJobs() {
     <b>${j.config.state}-${j.config.reward}</b> ${j.config.objects.join(", ")} · <span class="st-${j.status}">${j.status}</span>
     ${j.status === "running" || j.status === "queued" ? `<button data-act="cancel">cancel</button>` : ""}
     <progress max="1" value="${j.progress}"></progress>
-    ${j.step}/${j.total} steps · ETA ${j.eta_s != null ? Math.round(j.eta_s) + " s" : "-"} · mean IoU ${fmt(j.mean_iou)}
+    ${jobPhase(j)}${j.step}/${j.total} steps · ETA ${j.eta_s != null ? Math.round(j.eta_s) + " s" : "-"} · mean IoU ${fmt(j.mean_iou)}
     ${j.model_id ? `· model <code>${j.model_id}</code>` : ""}${j.error ? `<div class="error">${j.error}</div>` : ""}
     <div class="log">${j.log_tail.slice(-5).join("\n").replace(/</g, "&lt;")}</div></div>`).join("");
   const done = jobs.filter(j => j.model_id).map(j => j.id);

@@ -1,6 +1,9 @@
-"""Training jobs through the dashboard: progress, a usable model, cancel."""
+"""Training jobs through the dashboard: progress, a usable model, cancel; with an imitation phase (bc_steps) too."""
 
 from __future__ import annotations
+
+import json
+import time
 
 import pytest
 from conftest_app import Server, wait_for
@@ -61,3 +64,38 @@ def test_cancel_training(server):
     assert final["status"] == "cancelled" and final["step"] < 1_000_000
     assert server.client.post(f"/api/training-jobs/{id}/cancel").status_code == 409
     assert id in {j["id"] for j in server.client.get("/api/training-jobs").json()}
+
+
+def test_training_job_with_imitation_yields_a_usable_model(server):
+    body = {"steps": 1024, "bc_steps": 600, "objects": ["sphere"], "horizon": 256, "envs": 1}
+    r = server.client.post("/api/training-jobs", json=body)
+    assert r.status_code == 201, r.text
+    id = r.json()["id"]
+    assert r.json()["config"]["bc_steps"] == 600
+    final = wait_for(lambda: (j := job(server, id))["status"] not in ("queued", "running") and j, 600, 0.5, "the job to end")
+    assert final["status"] == "finished" and final["model_id"] and final["step"] >= 1024, final
+    assert final["phase"] == "ppo" and final["phase_step"] >= 1024
+    out = server.data_dir / "training" / id
+    card = json.loads((out / "card.json").read_text())
+    assert card["pretraining"]["bc_samples"] == 600 and card["config"]["bc_steps"] == 600
+    log = (out / "log.txt").read_text()
+    assert "imitation: demonstration step 600/600" in log and log.index("imitation:") < log.index("ppo:")
+    s = server.wait_session(server.create_session(object="sphere", policy=final["model_id"], steps=200)["id"])
+    assert s["status"] == "finished" and s["iou"] > 0, s
+
+
+def test_cancel_during_imitation_ends_cancelled_without_a_model(server):
+    r = server.client.post("/api/training-jobs", json={"steps": 1024, "bc_steps": 100_000, "objects": ["cube"], "envs": 1})
+    assert r.status_code == 201, r.text
+    id = r.json()["id"]
+    j = wait_for(lambda: (j := job(server, id))["phase"] == "imitation" and j["phase_step"] > 0 and j, 300, 0.5,
+                 "the imitation phase to make progress")
+    assert j["phase_total"] == 100_000 and j["step"] == 0 and j["status"] == "running"
+    assert server.client.post(f"/api/training-jobs/{id}/cancel").status_code == 200
+    t0 = time.monotonic()
+    final = wait_for(lambda: (j := job(server, id))["status"] not in ("queued", "running") and j, 60, 0.2, "the cancel")
+    assert final["status"] == "cancelled" and final["model_id"] is None and final["error"] is None, final
+    assert final["phase"] == "imitation" and final["phase_step"] < 100_000 and final["step"] == 0
+    assert time.monotonic() - t0 < 20, "the cancel was not prompt"
+    assert "no model" in (server.data_dir / "training" / id / "log.txt").read_text()
+    assert not any(m.get("job_id") == id for m in server.client.get("/api/models").json())

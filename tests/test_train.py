@@ -55,6 +55,42 @@ def test_interrupted_training_keeps_its_last_checkpoint(tmp_path):
     assert card["steps"] >= 1024 and (out / "model.zip").is_file()
 
 
+def test_imitation_reports_its_phase_then_ppo(tmp_path):
+    seen = []
+    card = train(tiny(bc_steps=400, bc_epochs=2, steps=512), tmp_path / "bc",
+                 progress=lambda st: seen.append((st["phase"], st.get("bc_step"), st.get("bc_epoch"), st["steps"])))
+    phases = [p for p, *_ in seen]
+    assert phases[0] == "imitation" and phases[-1] == "ppo" and "imitation" not in phases[phases.index("ppo"):]
+    imitation = [s for s in seen if s[0] == "imitation"]
+    assert [b for _, b, _, _ in imitation] == sorted(b for _, b, _, _ in imitation) and imitation[-1][1:3] == (400, 2)
+    assert all(steps == 0 for *_, steps in imitation) and seen[-1][3] >= 512
+    assert card["pretraining"]["bc_samples"] == 400
+
+
+@pytest.mark.parametrize("stage", ["demonstrations", "fitting"])
+def test_stop_interrupts_imitation_without_a_model(tmp_path, stage):
+    out, seen = tmp_path / "m", []
+
+    class Stop(Exception):
+        pass
+
+    def progress(st):
+        seen.append(dict(st))
+        if st["phase"] != "imitation":
+            raise AssertionError("PPO started after the stop")
+        if (st["bc_step"] >= 400) if stage == "demonstrations" else (st["bc_epoch"] >= 1):
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(tiny(bc_steps=100_000 if stage == "demonstrations" else 300, bc_epochs=50, steps=512), out, progress=progress)
+    last = seen[-1]
+    if stage == "demonstrations":
+        assert 400 <= last["bc_step"] <= 600 and last["bc_epoch"] == 0  # checked every 200 steps / episode
+    else:
+        assert last["bc_step"] == 300 and last["bc_epoch"] == 1
+    assert not (out / "model.zip").exists() and not (out / "checkpoints" / "last.zip").exists()
+
+
 def test_recurrent_training_runs(tmp_path):
     card = train(tiny(state="depth", lstm=True, steps=512), tmp_path / "lstm")
     assert "RecurrentPPO" in card["algorithm"]
@@ -89,15 +125,3 @@ def test_cli_train_smoke(tmp_path):
     card = json.loads((out / "card.json").read_text())
     assert card["pretraining"]["bc_samples"] == 300 and card["config"]["learning_rate"] is None
     assert np.isfinite(json.loads((out / "card.json").read_text())["wall_s"])
-
-
-@pytest.mark.parametrize("name", ["cylinder", "capsule", "ellipsoid", "plate", "torus"])
-def test_procedural_training_shapes_are_placed_and_touchable(name):
-    from actexplore.objects import OBJECT_CENTRE
-    from actexplore.shapes import shape
-
-    spec = shape(name)
-    assert np.allclose(spec.bounds.mean(axis=0), OBJECT_CENTRE, atol=1e-6) and spec.mesh.is_watertight
-    env = ExplorationEnv([spec], iou_stop=None, horizon=5)
-    _, info = env.reset(seed=0)
-    assert info["touching"] and info["object"] == name

@@ -49,9 +49,11 @@ class HeuristicPolicy(Policy):
 
     name = "heuristic"
 
-    def __init__(self, seed: int | None = None, rim: float = 0.6, press_below: float = 0.08):
+    def __init__(self, seed: int | None = None, rim: float = 0.6, press_below: float = 0.08, break_loops: bool = True):
+        """`break_loops`: leave a pose visited more than 3 times (another heading, or a random turn
+        after 6 visits); benchmarks/heuristic_rules.py checks it on the validation shapes."""
         self.rng = np.random.default_rng(seed)
-        self.rim, self.press_below = rim, press_below
+        self.rim, self.press_below, self.break_loops = rim, press_below, break_loops
         self.reset()
 
     def reset(self) -> None:
@@ -163,7 +165,7 @@ class HeuristicPolicy(Policy):
         rows, cols = np.nonzero(depth > 0)
         r = (rows.mean() - (depth.shape[0] - 1) / 2) / (depth.shape[0] / 2)  # + = low on the gel (sensor -z)
         c = (cols.mean() - (depth.shape[1] - 1) / 2) / (depth.shape[1] / 2)  # + = sensor +y side
-        looping = self.visits[key] > 3  # been here with this orientation often: break the cycle
+        looping = self.break_loops and self.visits[key] > 3  # been here with this orientation often: break the cycle
         # contact on the trailing rim: the surface falls away ahead, so turn towards it
         trailing = {2: -c, 3: c, 4: r, 5: -r}[self.heading]
         if not looping and trailing > self.rim and area < 0.5 and self.failed.get((key, TURN[self.heading]), 0) < 2 and self.last_action != TURN[self.heading]:

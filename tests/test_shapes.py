@@ -1,0 +1,36 @@
+"""Procedural shapes: training shapes and the held-out validation shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from actexplore.env import ExplorationEnv
+from actexplore.objects import OBJECT_CENTRE
+from actexplore.shapes import ALL_SHAPES, SHAPES, VALIDATION_SHAPES, resolve_objects, shape, superquadric_parameters
+
+
+@pytest.mark.parametrize("name", sorted(ALL_SHAPES))
+def test_every_shape_is_closed_placed_and_touchable(name):
+    spec = shape(name)
+    assert np.allclose(spec.bounds.mean(axis=0), OBJECT_CENTRE, atol=1e-6) and spec.mesh.is_watertight
+    env = ExplorationEnv([spec], iou_stop=None, horizon=5)
+    _, info = env.reset(seed=0)
+    assert info["touching"] and info["object"] == name
+
+
+def test_superquadrics_follow_their_parameters():
+    for i in range(6):
+        extents, exponent = superquadric_parameters(i)
+        mesh = shape(f"superquadric-{i}").mesh
+        assert np.allclose(mesh.extents, extents, rtol=1e-3)
+        # volume share of the bounding box: a boxy one (e < 1) fills more of it than an ellipsoid (pi/6), a pinched one less
+        share = mesh.volume / np.prod(extents)
+        assert (share > np.pi / 6) == (exponent < 1), (i, exponent, share)
+
+
+def test_validation_shapes_are_held_out_from_training():
+    assert not set(SHAPES) & set(VALIDATION_SHAPES)
+    with pytest.raises(ValueError, match="held out"):
+        resolve_objects(["sphere", "tall-box"])
+    assert resolve_objects(["sphere"]) == ["sphere"]
