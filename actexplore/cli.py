@@ -101,6 +101,8 @@ def train(
     net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
+    iou_stop: Optional[float] = typer.Option(None, "--iou-stop", min=0.0, max=1.0,
+                                             help="end a training episode at this surface IoU (default 0.9, METHOD.md; 1 = only at the horizon)"),
     bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
@@ -111,7 +113,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
-                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, net_arch=[int(v) for v in net.split(",")] if net else None)
     cfg = TrainConfig(state=state, reward=reward, lstm=lstm, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
                       steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
                       **{k: v for k, v in overrides.items() if v is not None})

@@ -54,9 +54,13 @@ async function launch(ev) {
   } catch (e) { $("#launch-error").textContent = e.message; }
 }
 
+let sessionPolls = 0, sessionPollShown = 0;  // polls overlap (the timer, launch, stop): only the newest answer is shown
 async function refreshSessions() {
+  const poll = ++sessionPolls;
   let rows;
   try { rows = await api("/api/sessions"); } catch { return; }
+  if (poll < sessionPollShown) return;
+  sessionPollShown = poll;
   const body = $("#sessions tbody"), keep = new Set(rows.map(s => s.id));
   for (const tr of [...body.rows]) if (!keep.has(tr.dataset.id)) tr.remove();
   rows.forEach((s, i) => {
@@ -105,7 +109,7 @@ async function sessionAction(ev) {
 function makePane() {
   const node = $("#pane-template").content.firstElementChild.cloneNode(true);
   $("#panes").insertBefore(node, $("#hint"));
-  const pane = { node, id: null, source: null, curve: [], timer: null };
+  const pane = { node, id: null, source: null, curve: [], timer: null, status: null };
   $(".close", node).onclick = () => closePane(pane);
   panes.push(pane);
   return pane;
@@ -123,7 +127,7 @@ async function watch(id, index) {
   const pane = panes[index] || makePane();
   if (pane.source) pane.source.close();
   clearInterval(pane.timer);
-  pane.id = id; pane.curve = []; pane.source = null;
+  pane.id = id; pane.curve = []; pane.source = null; pane.status = null;
   $("#hint").hidden = true;
   pane.node.dataset.session = id;
   const host = location.hostname;
@@ -151,6 +155,9 @@ async function watch(id, index) {
 }
 
 function showRow(pane, s) {
+  // a run never goes back from an end state: a live status here is a stale answer (a poll sent before the end)
+  if (TERMINAL.includes(pane.status) && !TERMINAL.includes(s.status)) return;
+  pane.status = s.status;
   const n = pane.node;
   if (s.object) $(".title", n).textContent = `${s.object} / ${s.policy} [${s.id}]`;
   const st = $(".status", n);

@@ -66,7 +66,9 @@ def test_launch_watch_and_download(server, page, tmp_path):
         if "finished" in pane.locator(".status").inner_text():
             break
         page.wait_for_timeout(100)
-    assert "finished" in pane.locator(".status").inner_text(), _server_side(server)
+    for _ in range(20):  # an ended run stays ended in the page: a poll answered late must not bring back "running"
+        assert "finished" in pane.locator(".status").inner_text(), _server_side(server)
+        page.wait_for_timeout(100)
     assert len(set(ious)) >= 3 and ious == sorted(ious) and ious[-1] > ious[0], ious
 
     # the session list shows it finished with its IoU
