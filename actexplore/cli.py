@@ -193,14 +193,13 @@ def evaluate(
     """Run every policy on every object for --seeds seeds (90 % stop off); write results.csv, table.md, iou_vs_steps.png."""
     from actexplore.evaluate import evaluate as run_evaluation
     from actexplore.policies import PolicyError, load_policy
-    from actexplore.shapes import ALL_SHAPES
+    from actexplore.shapes import load_shape_or_object
 
     object_list = [o.strip() for o in objects.split(",") if o.strip()]
     policy_list = [p.strip() for p in policies.split(",") if p.strip()]
     try:
         for name in object_list:
-            if name not in ALL_SHAPES:
-                load_object(name, objects_dir)
+            load_shape_or_object(name, objects_dir)
         for spec in policy_list:
             load_policy(spec, 0)
     except (ObjectError, PolicyError) as exc:

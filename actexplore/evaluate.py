@@ -58,12 +58,11 @@ def run_episode(job: Job) -> dict:
     torch.set_num_threads(1)
     from actexplore.env import ExplorationEnv
     from actexplore.metrics import chamfer_l1_cm
-    from actexplore.objects import load_object
     from actexplore.policies import load_policy, policy_state
     from actexplore.session import Session, write_artifacts
-    from actexplore.shapes import ALL_SHAPES, shape
+    from actexplore.shapes import load_shape_or_object
 
-    spec = shape(job.object) if job.object in ALL_SHAPES else load_object(job.object, Path(job.objects_dir) if job.objects_dir else None)
+    spec = load_shape_or_object(job.object, Path(job.objects_dir) if job.objects_dir else None)
     state = job.state or policy_state(job.policy) or "tts"
     env = ExplorationEnv(spec, state=state, reward=job.reward, preset=job.preset, iou_stop=None, horizon=job.steps)
     policy = load_policy(job.policy, job.seed)

@@ -52,7 +52,7 @@ class SessionResult:
     config: dict
     ious: list[float | None] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
-    positions: list[list[float]] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)  # (3,) sensor origin per step, m
     points: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     towards_sensor: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     status: str = "running"  # running | finished | stopped | failed
@@ -132,7 +132,7 @@ class Session:
         self.result.ious.append(info["iou"])
         self.result.rewards.append(float(reward))
         reading = env.reading
-        self.result.positions.append([round(float(v), 5) for v in reading.pose[:3, 3]])
+        self.result.positions.append(reading.pose[:3, 3].copy())
         frame = Frame(info["step"], reading.pose, reading.depth, info["new_points"], reading.contact_area, float(reward), info["iou"], action)
         for sink in self.sinks:
             sink.log_frame(frame)
@@ -161,7 +161,7 @@ def write_artifacts(result: SessionResult, out_dir: Path, gt_points: np.ndarray 
         "points": len(result.points),
         "wall_s": round(result.wall_s, 3),
         "config": result.config,
-        "per_step": {"iou": result.ious, "reward": result.rewards, "position": result.positions},
+        "per_step": {"iou": result.ious, "reward": result.rewards, "position": np.round(np.reshape(result.positions, (-1, 3)), 5).tolist()},
     }
     try:
         export_mesh(poisson_mesh(result.points, result.towards_sensor), out_dir / "mesh.ply")

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from actexplore.objects import OBJECT_CENTRE, ObjectSpec
+from actexplore.objects import OBJECT_CENTRE, ObjectError, ObjectSpec, load_object
 
 
 def _ellipsoid() -> trimesh.Trimesh:
@@ -76,6 +76,16 @@ def shape(name: str) -> ObjectSpec:
     return ObjectSpec(name, "primitive", mesh)
 
 
+def load_shape_or_object(name: str, objects_dir=None) -> ObjectSpec:
+    """A procedural shape (training or validation) by name, else `objects.load_object` (catalog name or mesh path)."""
+    if name in ALL_SHAPES:
+        return shape(name)
+    try:
+        return load_object(name, objects_dir)
+    except ObjectError as exc:
+        raise ObjectError(f"{exc} Procedural shapes: {', '.join(ALL_SHAPES)}.") from None
+
+
 def resolve_objects(names: list[str]) -> list:
     """Training-env `object` entries: training shapes become ObjectSpecs, others stay catalog names.
 
@@ -88,4 +98,4 @@ def resolve_objects(names: list[str]) -> list:
     return [shape(n) if n in SHAPES else n for n in names]
 
 
-__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "resolve_objects", "shape"]
+__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "load_shape_or_object", "resolve_objects", "shape"]

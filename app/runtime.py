@@ -7,6 +7,7 @@ rows through `session_row` / `training_row`, which merge the live state into the
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import threading
 import time
@@ -66,6 +67,9 @@ class LiveTraining:
     phase_started: float | None = None
     last_db: float = 0.0
     version: int = 0
+
+    def phase_fields(self) -> dict:
+        return {"phase": self.phase, "phase_step": self.phase_step, "phase_total": self.phase_total}
 
 
 class Runtime:
@@ -229,7 +233,11 @@ class Runtime:
         row, out = self.store.get("sessions", id), self.session_dir(id)
         if row is None or row["status"] not in TERMINAL or not (out / "pointcloud.ply").is_file():
             return None
-        points = read_point_cloud(out / "pointcloud.ply")
+        try:
+            points = read_point_cloud(out / "pointcloud.ply")
+        except (OSError, ValueError) as exc:  # a damaged file: the viewer shows no scene, the log says why
+            logging.getLogger("actexplore").warning("session %s: pointcloud.ply unreadable for the viewer: %s", id, exc)
+            return None
         try:
             positions = json.loads((out / "metrics.json").read_text())["per_step"].get("position") or []
         except (OSError, ValueError, KeyError):
@@ -385,8 +393,7 @@ class Runtime:
             raise NotFound(f"unknown training job {id!r}")
         live = self.live_training.get(id)
         if live is not None and row["status"] not in TERMINAL:
-            row.update(step=live.step, mean_iou=live.mean_iou, phase=live.phase, phase_step=live.phase_step,
-                       phase_total=live.phase_total)
+            row.update(step=live.step, mean_iou=live.mean_iou, **live.phase_fields())
             if live.status not in TERMINAL:
                 row["status"] = live.status
         row["progress"] = min(1.0, row["step"] / row["total"]) if row["total"] else 0.0
@@ -415,7 +422,7 @@ class Runtime:
         if live is not None:
             changes.setdefault("step", live.step)
             changes.setdefault("mean_iou", live.mean_iou)
-            changes.update(phase=live.phase, phase_step=live.phase_step, phase_total=live.phase_total)
+            changes.update(live.phase_fields())
         self.store.update("training_jobs", id, **changes)
         if live is not None:
             live.status = changes["status"]
@@ -440,8 +447,7 @@ class Runtime:
             now = time.monotonic()
             if now - live.last_db >= DB_WRITE_INTERVAL_S:
                 live.last_db = now
-                self.store.update("training_jobs", id, step=live.step, mean_iou=live.mean_iou, phase=live.phase,
-                                  phase_step=live.phase_step, phase_total=live.phase_total)
+                self.store.update("training_jobs", id, step=live.step, mean_iou=live.mean_iou, **live.phase_fields())
         elif kind == "done":
             status = "cancelled" if msg["status"] == "stopped" else msg["status"]
             model_id = None

@@ -25,11 +25,11 @@ def train_job(config: dict, out_dir: Path, progress: Callable[[dict], None], sto
     from actexplore.train import TrainConfig, train
 
     cfg = TrainConfig.from_dict({k: v for k, v in config.items() if v is not None})
-    start, last, last_phase, current = time.monotonic(), 0.0, None, None
+    start, last, last_phase = time.monotonic(), 0.0, None
 
     def on_progress(state: dict) -> None:
-        nonlocal last, last_phase, current
-        phase = current = state.get("phase", "ppo")
+        nonlocal last, last_phase
+        phase = state.get("phase", "ppo")
         if stop():
             raise Cancelled()
         now = time.monotonic()
@@ -55,8 +55,8 @@ def train_job(config: dict, out_dir: Path, progress: Callable[[dict], None], sto
     try:
         card = train(cfg, out, progress=on_progress, command="actexplore serve (training job)")
     except Cancelled:
-        ckpt = out / "checkpoints" / "last.zip"
-        if current == "imitation" or not ckpt.is_file():
+        ckpt = out / "checkpoints" / "last.zip"  # PPO writes it when stopped; imitation writes nothing
+        if not ckpt.is_file():
             print("cancelled during imitation: PPO had not started, no model", flush=True)
             return None
         print("cancelled: keeping checkpoints/last.zip", flush=True)

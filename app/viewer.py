@@ -53,6 +53,18 @@ class SessionView:
     first_update: float | None = None
     last_update: float | None = None
 
+    def append(self, points: np.ndarray, point_steps: np.ndarray, origins: np.ndarray) -> None:
+        """Add (N, 3) points touched at (N,) steps and the trajectory through (T, 3) sensor origins, m."""
+        if len(points):
+            self.points.append(points)
+            self.colours.append(time_colours(point_steps, self.total_steps))
+        if self.last_origin is not None:
+            origins = np.concatenate([self.last_origin[None], origins])
+        if len(origins) > 1:
+            self.segments.append(np.stack([origins[:-1], origins[1:]], axis=1))
+        if len(origins):
+            self.last_origin = origins[-1]
+
 
 class ClientState:
     def __init__(self, client):
@@ -105,15 +117,7 @@ class LiveViewer:
             view = self.sessions.get(id)
             if view is None:
                 return None
-            if len(frame["points"]):
-                view.points.append(frame["points"])
-                view.colours.append(time_colours(frame["point_steps"], view.total_steps))
-            origins = frame["origins"]
-            if view.last_origin is not None:
-                origins = np.concatenate([view.last_origin[None], origins])
-            if len(origins) > 1:
-                view.segments.append(np.stack([origins[:-1], origins[1:]], axis=1))
-            view.last_origin = frame["origins"][-1]
+            view.append(frame["points"], frame["point_steps"], frame["origins"])
             view.pose = frame["pose"]
             for state in self.clients.values():
                 if state.session == id:
@@ -130,11 +134,7 @@ class LiveViewer:
         """Rebuild a finished session's scene: ghost (vertices/faces may be None), (N, 3) points with
         their (N,) steps, and the (T, 3) trajectory of sensor origins, metres."""
         view = SessionView(id, label, total_steps, vertices, faces, replayed=True)
-        if len(points):
-            view.points, view.colours = [np.asarray(points, np.float32)], [time_colours(point_steps, total_steps)]
-        if len(origins) > 1:
-            origins = np.asarray(origins, np.float32)
-            view.segments, view.last_origin = [np.stack([origins[:-1], origins[1:]], axis=1)], origins[-1]
+        view.append(np.asarray(points, np.float32), point_steps, np.asarray(origins, np.float32))
         with self._lock:
             self.sessions.setdefault(id, view)
             for state in self.clients.values():
