@@ -4,7 +4,7 @@ Every shape is a closed trimesh in metres with its bounding-box centre at (0, 0,
 like the catalog's objects. `SHAPES` are for training: primitives, a torus and six seeded random
 superquadrics (90-450 cm^2). `VALIDATION_SHAPES` are never trained on: they are where choices
 about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
-evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2).
+evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2); four of them are non-convex.
 """
 
 from __future__ import annotations
@@ -37,6 +37,31 @@ def _superellipsoid(extents: tuple[float, float, float], exponent: float) -> tri
     return mesh
 
 
+def _prism(mask: list[str], cell: float, height: float) -> trimesh.Trimesh:
+    """A prism `height` m tall over a polygon drawn as rows of '#' cells, each `cell` m square."""
+    filled = np.array([[ch == "#" for ch in row] for row in mask])
+    index = -np.ones(np.add(filled.shape, 1), dtype=int)
+    vertices, faces = [], []
+
+    def vertex(i: int, j: int) -> int:
+        if index[i, j] < 0:
+            index[i, j] = len(vertices)
+            vertices.append((j * cell, -i * cell))
+        return int(index[i, j])
+
+    for i, j in np.argwhere(filled):
+        a, b, c, d = vertex(i, j), vertex(i + 1, j), vertex(i + 1, j + 1), vertex(i, j + 1)
+        faces += [(a, c, b), (a, d, c)]
+    return trimesh.creation.extrude_triangulation(np.array(vertices, dtype=float), np.array(faces), height)
+
+
+def _vase() -> trimesh.Trimesh:
+    """A surface of revolution 0.16 m tall whose radius swings between 18 and 42 mm (two concave waists)."""
+    z = np.linspace(0.0, 0.16, 48)
+    profile = np.column_stack([0.03 + 0.012 * np.cos(3 * np.pi * z / 0.16), z])
+    return trimesh.creation.revolve(np.vstack([[0.0, 0.0], profile, [0.0, 0.16]]), sections=64)
+
+
 def superquadric_parameters(index: int) -> tuple[tuple[float, float, float], float]:
     """Extents (m, 0.04-0.16 per axis) and exponent (0.3 boxy to 1.7 pinched) of training superquadric `index`."""
     rng = np.random.default_rng(1000 + index)
@@ -63,6 +88,11 @@ VALIDATION_SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "boxy-blob": lambda: _superellipsoid((0.12, 0.06, 0.08), 0.4),
     "pinched-blob": lambda: _superellipsoid((0.08, 0.07, 0.10), 1.6),
     "long-bar": lambda: trimesh.creation.capsule(height=0.14, radius=0.015, count=(32, 32)),
+    # non-convex: inner corners, thin arms and waists the convex shapes above do not have
+    "l-block": lambda: _prism(["###", "#..", "#..", "#.."], 0.03, 0.04),
+    "t-bar": lambda: _prism(["#######", "..#....", "..#....", "..#....", "..#...."], 0.02, 0.03),
+    "c-frame": lambda: _prism(["####", "#...", "#...", "####"], 0.025, 0.025),
+    "vase": _vase,
 }
 ALL_SHAPES = {**SHAPES, **VALIDATION_SHAPES}
 
