@@ -191,6 +191,7 @@ def evaluate(
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Run every policy on every object for --seeds seeds (90 % stop off); write results.csv, table.md, iou_vs_steps.png."""
+    from actexplore.evaluate import EvaluationError
     from actexplore.evaluate import evaluate as run_evaluation
     from actexplore.policies import PolicyError, load_policy
     from actexplore.shapes import load_shape_or_object
@@ -211,9 +212,13 @@ def evaluate(
         bar.update(1)
         bar.set_postfix_str(f"{row['object']}/{row['policy']}/{row['seed']}: IoU {100 * row['iou']:.1f} %")
 
-    run_evaluation(object_list, policy_list, seeds, steps, out, workers, keep_meshes,
-                   str(objects_dir) if objects_dir else None, preset, progress, reuse=not fresh,
-                   reuse_from=[d for d in (reuse_from or "").split(",") if d])
+    try:
+        run_evaluation(object_list, policy_list, seeds, steps, out, workers, keep_meshes,
+                       str(objects_dir) if objects_dir else None, preset, progress, reuse=not fresh,
+                       reuse_from=[d for d in (reuse_from or "").split(",") if d])
+    except EvaluationError as exc:
+        bar.close()
+        fail(str(exc))
     bar.close()
     typer.echo((out / "table.md").read_text())
     typer.echo(f"wrote {out / 'results.csv'}, {out / 'table.md'}, {out / 'iou_vs_steps.png'}")

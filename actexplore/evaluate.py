@@ -38,6 +38,10 @@ PAPER_TABLE: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 
+class EvaluationError(RuntimeError):
+    """Some episodes failed; the message names each one and its error. The others are written."""
+
+
 @dataclass(frozen=True)
 class Job:
     object: str
@@ -115,25 +119,34 @@ def evaluate(
                 done.add((r["object"], r["policy"], r["seed"]))
     jobs = [j for j in all_jobs if (j.object, j.policy, j.seed) not in done]
     workers = max(1, min(workers or os.cpu_count() or 1, max(len(jobs), 1)))
-    if not jobs:
-        pass
-    elif workers == 1:
+    failures: list[str] = []
+
+    def finished(job: Job, run: Callable[[], dict]) -> None:
+        try:
+            rows.append(run())
+        except Exception as exc:  # one broken episode must not lose the others
+            failures.append(f"{job.object}/{job.policy}/seed {job.seed}: {type(exc).__name__}: {exc}")
+            return
+        _write_rows(rows, out)
+        if progress:
+            progress(rows[-1])
+
+    if workers == 1:
         for job in jobs:
-            rows.append(run_episode(job))
-            _write_rows(rows, out)
-            if progress:
-                progress(rows[-1])
-    else:
+            finished(job, lambda job=job: run_episode(job))
+    elif jobs:
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as pool:
-            futures = [pool.submit(run_episode, job) for job in jobs]
+            futures = {pool.submit(run_episode, job): job for job in jobs}
             for fut in as_completed(futures):
-                rows.append(fut.result())
-                _write_rows(rows, out)
-                if progress:
-                    progress(rows[-1])
+                finished(futures[fut], fut.result)
     order = {(j.object, j.policy, j.seed): i for i, j in enumerate(all_jobs)}
     rows.sort(key=lambda r: order[(r["object"], r["policy"], r["seed"])])
-    write_outputs(rows, out, list(objects), list(policies), steps)
+    if rows:
+        write_outputs(rows, out, list(objects), list(policies), steps)
+    if failures:
+        raise EvaluationError(f"{len(failures)} of {len(all_jobs)} episodes failed; the other {len(rows)} are in "
+                              f"{out / 'results.csv'} and rerunning the same command retries only the failed ones:\n  "
+                              + "\n  ".join(failures))
     return rows
 
 

@@ -81,3 +81,13 @@ def test_episodes_are_reused_from_other_folders(run, tmp_path):
                       progress=calls.append, reuse_from=[out])
     assert len(merged) == 4 and not calls
     assert (tmp_path / "merged" / "table.md").is_file()
+
+
+def test_a_failing_episode_is_named_and_the_others_are_kept(tmp_path):
+    from actexplore.evaluate import EvaluationError
+
+    with pytest.raises(EvaluationError, match="no-such-object/random/seed 0: ObjectError") as caught:
+        evaluate(["sphere", "no-such-object"], ["random"], seeds=1, steps=20, out=tmp_path, workers=1)
+    assert "1 of 2 episodes failed" in str(caught.value)
+    rows = read_results(tmp_path / "results.csv")
+    assert [(r["object"], r["policy"]) for r in rows] == [("sphere", "random")]
