@@ -236,7 +236,7 @@ def test_gym_make_with_all_options(objects_dir):
     obs, info = env.reset(seed=1)
     assert obs.shape == (80, 60) and obs.dtype == np.float32 and 0 <= obs.min() and obs.max() <= 1
     obs, reward, terminated, truncated, info = env.step(4)
-    for key in ("iou", "contact_area", "pose", "step", "touching", "r_area", "n_hat", "revisit", "recovery"):
+    for key in ("iou", "contact_area", "pose", "step", "touching", "workspace", "r_area", "n_hat", "revisit", "recovery"):
         assert key in info
     env.close()
 

@@ -25,7 +25,7 @@ def test_bundled_models_ship_with_cards_and_are_small():
         assert Path(m["path"]).stat().st_size < 20e6
 
 
-@pytest.mark.parametrize("spec", ["random", "heuristic", *BUNDLED])
+@pytest.mark.parametrize("spec", ["random", "heuristic", *BUNDLED, "heuristic+nav", f"{DEFAULT_POLICY}+visits+nav"])
 def test_rank_returns_all_13_actions(spec):
     policy = load_policy(spec, seed=0)
     env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
@@ -102,3 +102,21 @@ def test_bundled_amb_tts_beats_random(obj, policy):
 def test_heuristic_explores_the_sphere():
     """The hand-written explorer covers most of the sphere within 800 steps (seeded)."""
     assert _mean_iou("heuristic", "sphere", 800, seeds=(0,)) > 0.6
+
+
+def test_visit_penalty_discounts_moves_back_to_visited_poses():
+    from actexplore.env.actions import apply_action
+    from actexplore.policies import VISIT_PENALTY
+
+    policy = load_policy(f"{DEFAULT_POLICY}+visits", seed=0)
+    assert isinstance(policy, LearnedPolicy) and policy.visit_penalty == VISIT_PENALTY
+    env = ExplorationEnv("cube", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    policy.rank(obs, info)  # visits the first-touch pose
+    moved = dict(info, pose=apply_action(info["pose"], 2, 0.004, np.radians(15)))  # one step along +y
+    weighted, plain = policy._weighted(obs, moved), policy.probabilities(obs)
+    assert np.isclose(weighted[3] / plain[3], np.exp(-VISIT_PENALTY))  # -y leads back to the visited pose
+    assert np.isclose(weighted[2] / plain[2], 1.0)
+    with pytest.raises(PolicyError, match="learned models only"):
+        load_policy("heuristic+visits")

@@ -37,7 +37,8 @@ class ExplorationEnv(gym.Env):
     Observation: the encoded state (see StateEncoder), float32 in [0, 1].
     Action: Discrete(13): +-x, +-y, +-z, +-rx, +-ry, +-rz in the sensor frame, then touch recovery.
     `info`: iou, contact_area, pose (4x4), step, touching, refused, object, new_points ((M, 3) world
-    points in voxels first seen this step), left_workspace, and the reward terms.
+    points in voxels first seen this step), workspace ((2, 3) bounds of the sensor origin, m),
+    left_workspace, and the reward terms.
     """
 
     metadata = {"render_modes": []}
@@ -195,6 +196,7 @@ class ExplorationEnv(gym.Env):
             "refused": reading.refused,
             "object": self.object_name,
             "new_points": self.new_points,
+            "workspace": self.workspace.copy(),
         }
         if terms is not None:
             info.update(

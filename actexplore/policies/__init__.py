@@ -1,4 +1,6 @@
-"""Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a model.zip."""
+"""Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
+model.zip. Suffixes: `<model>+visits` adds the visit penalty to a learned model (LearnedPolicy), and
+`<policy>+nav` wraps any policy in the ProbeNavigator; both: `bundled:amb-tts-bc+visits+nav`."""
 
 from __future__ import annotations
 
@@ -8,10 +10,13 @@ from typing import Callable
 
 from actexplore.policies.base import Policy, RandomPolicy
 from actexplore.policies.heuristic import HeuristicPolicy
+from actexplore.policies.navigator import ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-bc"  # the best bundled policy in docs/learning.md
 
+NAV_SUFFIX, VISITS_SUFFIX = "+nav", "+visits"
+VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -35,7 +40,7 @@ def list_models() -> list[dict]:
 
 def policy_state(spec: str) -> str | None:
     """The state encoding (depth | tta | tts) a learned policy was trained on, None for the baselines."""
-    path = _model_path(spec)
+    path = _model_path(spec.removesuffix(NAV_SUFFIX).removesuffix(VISITS_SUFFIX))
     if path is None:
         return None
     card = path.parent / "card.json"
@@ -61,19 +66,27 @@ def _model_path(spec: str) -> Path | None:
 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
-    """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers."""
-    if spec in POLICY_FACTORIES:
-        return POLICY_FACTORIES[spec](seed)
-    path = _model_path(spec)
+    """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
+    `+visits` and `+nav` suffixes as in the module doc."""
+    if spec.endswith(NAV_SUFFIX):
+        return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
+    visits = spec.endswith(VISITS_SUFFIX)
+    base = spec.removesuffix(VISITS_SUFFIX)
+    if base in POLICY_FACTORIES:
+        if visits:
+            raise PolicyError(f"{VISITS_SUFFIX} applies to learned models only, not to {base!r}")
+        return POLICY_FACTORIES[base](seed)
+    path = _model_path(base)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
         raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
-        return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None)
+        return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None,
+                             visit_penalty=VISIT_PENALTY if visits else 0.0)
     except Exception as exc:  # a corrupt or foreign zip
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 
-__all__ = ["DEFAULT_POLICY", "HeuristicPolicy", "Policy", "PolicyError", "RandomPolicy", "list_models", "load_policy", "policy_state"]
+__all__ = ["DEFAULT_POLICY", "ProbeNavigator", "HeuristicPolicy", "Policy", "PolicyError", "RandomPolicy", "list_models", "load_policy", "policy_state"]

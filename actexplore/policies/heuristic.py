@@ -44,6 +44,12 @@ _NEIGHBOURS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k 
 _FOOTPRINT = GEL_CENTRE + np.array([[0.001, 0, 0], [0.001, 0.007, 0.010], [0.001, -0.007, 0.010], [0.001, 0.007, -0.010], [0.001, -0.007, -0.010]])
 
 
+def pose_key(pose: np.ndarray) -> tuple:
+    """A sensor pose's visit-count key: its gel centre on a 4 mm grid and its gel direction rounded to thirds."""
+    gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
+    return tuple(np.floor(gel / 0.004).astype(int)) + tuple(np.round(pose[:3, 0] * 3).astype(int))
+
+
 class HeuristicPolicy(Policy):
     """Heading-based surface following with a global point map, visit counts and touch recovery."""
 
@@ -122,11 +128,6 @@ class HeuristicPolicy(Policy):
         self.frontier = (keys[counts <= 10] + 0.5) * VOXEL + GRID_ORIGIN
 
     @staticmethod
-    def _pose_key(pose: np.ndarray) -> tuple:
-        gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-        return tuple(np.floor(gel / 0.004).astype(int)) + tuple(np.round(pose[:3, 0] * 3).astype(int))
-
-    @staticmethod
     def _direction(pose: np.ndarray, slide: int) -> np.ndarray:
         axis = pose[:3, 1] if slide < 4 else pose[:3, 2]
         return axis if slide % 2 == 0 else -axis
@@ -135,7 +136,7 @@ class HeuristicPolicy(Policy):
 
     def _choose(self, info: dict, obs: np.ndarray) -> int:
         pose = np.asarray(info["pose"])
-        key = self._pose_key(pose)
+        key = pose_key(pose)
         self.visits[key] += 1
         depth = np.asarray(obs)[:, :COLS]
         touching = bool(info.get("touching", depth.max() > 0))
@@ -182,7 +183,7 @@ class HeuristicPolicy(Policy):
             d = self._direction(pose, a)
             nxt = pose.copy()
             nxt[:3, 3] += STEP * d
-            scores[a] = 2.0 * self._unseen_ahead(pose, d) - 0.3 * self.visits.get(self._pose_key(nxt), 0) - self.failed.get((key, a), 0)
+            scores[a] = 2.0 * self._unseen_ahead(pose, d) - 0.3 * self.visits.get(pose_key(nxt), 0) - self.failed.get((key, a), 0)
             scores[a] += 1e-3 * self.rng.random() - (1.0 if looping and a == self.heading else 0.0)
         if looping and self.visits[key] > 6 and self.rng.random() < 0.5:
             return int(self.rng.choice((6, 7, 8, 9, 10, 11)))

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import json
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from actexplore.env.actions import N_ACTIONS
+from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
+from actexplore.env.config import ExploreConfig
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy
+from actexplore.policies.heuristic import pose_key
 from actexplore.sim.sensor import COLS
+
+PAPER_STEPS = ExploreConfig()  # T_s and R_s of the moves the visit penalty looks ahead along
 
 
 class LearnedPolicy(Policy):
@@ -20,9 +25,14 @@ class LearnedPolicy(Policy):
     `act` samples from those probabilities with a seeded generator (stochastic=True, the default,
     as in training) or takes the most probable action (stochastic=False). A recurrent model keeps
     its LSTM state across steps until `reset`.
+
+    `visit_penalty` c > 0 adds a memory the model lacks: each move's probability is multiplied by
+    exp(-c * visits), visits being how often this episode's sensor has been at the pose that move
+    leads to (the heuristic's pose key: the gel centre on a 4 mm grid and the gel's direction).
     """
 
-    def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None):
+    def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
+                 visit_penalty: float = 0.0):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -35,11 +45,14 @@ class LearnedPolicy(Policy):
         self.card = json.loads(card.read_text()) if card.is_file() else {}
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
+        self.visit_penalty = visit_penalty
         self.reset()
 
     def reset(self) -> None:
         self._lstm_states = None
         self._episode_start = np.ones((1,), dtype=bool)
+        self.visits: dict[tuple, int] = defaultdict(int)
+        self.last_contact_pose: np.ndarray | None = None
 
     def adapt(self, obs: np.ndarray) -> np.ndarray:
         """The model's own state from a wider TTS state (80 x 60k, newest first): its first frame for
@@ -75,12 +88,26 @@ class LearnedPolicy(Policy):
             dist = policy.get_distribution(obs_t)
         return dist.distribution.probs[0].numpy().astype(np.float64)
 
-    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
+    def _weighted(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """(13,) the model's probabilities, times the visit penalty when it is on (see the class doc)."""
         probs = self.probabilities(obs)
+        if self.visit_penalty <= 0 or "pose" not in info:
+            return probs
+        pose = np.asarray(info["pose"])
+        self.visits[pose_key(pose)] += 1
+        if info.get("touching"):
+            self.last_contact_pose = pose
+        nexts = [apply_action(pose, a, PAPER_STEPS.translation_step, PAPER_STEPS.rotation_step) for a in range(TOUCH_RECOVERY)]
+        nexts.append(pose if self.last_contact_pose is None else self.last_contact_pose)
+        visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])
+        return probs * np.exp(-self.visit_penalty * visits)
+
+    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
+        probs = self._weighted(obs, info)
         return [int(a) for a in np.argsort(-probs, kind="stable")]
 
     def act(self, obs: np.ndarray, info: dict) -> int:
-        probs = self.probabilities(obs)
+        probs = self._weighted(obs, info)
         if not self.stochastic:
             return int(np.argmax(probs))
         probs = probs / probs.sum()

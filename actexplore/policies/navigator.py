@@ -1,0 +1,296 @@
+"""Probe navigation: when its explorer stalls, fly the sensor out and probe the object along a fresh line.
+
+`ProbeNavigator` wraps any explorer (the learned policies, the heuristic). The explorer picks
+every move while it keeps finding surface. When fewer than `stall_points` new points (2 mm voxels)
+arrived over the last `stall_steps` steps, the navigator takes over for one flight:
+
+1. probe line: of straight lines into the object's box (26 directions, on a 12 mm grid of offsets),
+   those whose first 20 mm inside the box (all, if shorter) pass no observed point within 10 mm: what they meet is
+   new surface, or space. It takes the untried one whose start is nearest the gel;
+2. lift: back off along the gel normal until contact is lost;
+3. travel: move the gel centre to the line's start, 25 mm outside the object's box, along a path
+   that keeps the sensor clear of the observed points (straight, else through the corners, edge
+   and face centres of that grown box);
+4. turn: turn the gel to face along the line; travel back to its start;
+5. press: step forward along the line until the gel touches, or it has crossed the box, and hand back.
+   A press the world refuses (the housing met a surface tilted away from the gel first) is
+   retried with the gel tilted 15 degrees each way about its y and z axes.
+
+Any other refused move or a flight over `max_flight` steps ends the flight where the sensor is, and the
+explorer goes on from there. Touching new surface on the way hands back at once. The object's box
+is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
+shrunk back; the navigator uses nothing else of the object, only the pose, contact and observed points.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from heapq import heappop, heappush
+from itertools import product
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from actexplore.env.actions import FORWARD, apply_action
+from actexplore.policies.base import Policy
+from actexplore.sim.sensor import GEL_CENTRE, HOUSING, SENSOR_SIZE
+
+STEP = 0.004  # m, the paper's T_s
+TURN_STEP = np.radians(15)  # the paper's R_s
+LINE_SPACING = 0.012  # m between probe lines of one direction
+PROBE_TUBE = 0.010  # m: a probe line's first PROBE_DEPTH inside the box (all of it, if shorter) keeps this far from observed points
+PROBE_DEPTH = 0.020  # m
+SHELL = 0.025  # m: flights run on the object's box grown by this (the sensor stays in the workspace)
+CLEARANCE = 0.006  # m between the sensor's sample points and observed points on a path
+TRIED_RADIUS = 0.015  # m: lines entering the box this close to a tried line's entry are not tried again
+PLANS_PER_FLIGHT = 8  # nearest untried lines a flight tries to find a path to
+ESCAPE = 0.012  # m: a path's first stretch, where the sensor leaves the surface, is not checked
+TRANSLATIONS, ROTATIONS = range(0, 6), range(6, 12)
+# after a refused press: tilt the gel 15 degrees each way about its y and z axes, pressing twice at each
+FEEL = (8, 0, 0, 9, 9, 0, 0, 8, 10, 0, 0, 11, 11, 0, 0)
+_DIRECTIONS = np.array([o for o in product((-1, 0, 1), repeat=3) if any(o)], dtype=float)
+_DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+# sensor sample points for clearance checks (sensor frame): gel corners and housing corners
+_BODY = np.vstack([
+    GEL_CENTRE + np.array([[0, y, z] for y in (-0.01, 0.01) for z in (-0.015, 0.015)]),
+    np.array(list(product(*zip(*HOUSING)))),
+])
+
+
+def _box_crossing(origins: np.ndarray, direction: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) entry and exit distances of lines origin + t * direction through an axis-aligned (2, 3) box (entry > exit: missed)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t0 = (box[0] - origins) / direction
+        t1 = (box[1] - origins) / direction
+    inside = (origins >= box[0]) & (origins <= box[1])
+    near = np.where(direction != 0, np.minimum(t0, t1), np.where(inside, -np.inf, np.inf))
+    far = np.where(direction != 0, np.maximum(t0, t1), np.where(inside, np.inf, -np.inf))
+    return near.max(axis=1), far.min(axis=1)
+
+
+class ProbeNavigator(Policy):
+    """`explorer` acts until it stalls; then one flight along the nearest untried probe line (module doc)."""
+
+    def __init__(self, explorer: Policy, stall_steps: int = 40, stall_points: int = 15, max_flight: int = 150):
+        self.explorer = explorer
+        self.name = f"{explorer.name}+nav"
+        self.stall_steps, self.stall_points, self.max_flight = stall_steps, stall_points, max_flight
+        self.reset()
+
+    def reset(self) -> None:
+        self.explorer.reset()
+        self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
+        self.recent = deque(maxlen=self.stall_steps)  # new points per step
+        self.tried: list[np.ndarray] = []
+        # remaining flight phases: ("lift",), ("travel", [gel points]), ("turn", d), ("press", steps), ("feel", [actions])
+        self.plan: list = []
+        self.flight_steps = 0
+        self.flights = 0
+
+    def _ingest(self, info: dict) -> None:
+        points = info.get("new_points")
+        count = 0 if points is None else len(points)
+        self.recent.append(count)
+        if count:
+            self.observed.append(np.asarray(points, dtype=float))
+
+    # -- flight planning -------------------------------------------------------------------
+
+    def probe_lines(self, box: np.ndarray, observed: cKDTree) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Probe lines into the object's (2, 3) box: (L, 3) entry points, (L, 3) unit directions,
+        (L,) lengths inside the box and (L, 3) starts on the box grown by SHELL, all in m."""
+        centre, half = box.mean(axis=0), (box[1] - box[0]) / 2
+        reach = float(np.linalg.norm(half))
+        grid = np.arange(-reach, reach + 1e-9, LINE_SPACING)
+        shell = box + np.array([[-SHELL], [SHELL]])
+        found = []
+        for d in _DIRECTIONS:
+            e1 = np.cross(d, [1.0, 0, 0] if abs(d[0]) < 0.9 else [0, 1.0, 0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(d, e1)
+            origins = (centre + grid[:, None, None] * e1 + grid[None, :, None] * e2).reshape(-1, 3) - 2 * reach * d
+            t_in, t_out = _box_crossing(origins, d, box)
+            through_centre = np.subtract(*_box_crossing(centre[None] - 2 * reach * d, d, box)[::-1])[0]
+            hit = t_out - t_in > min(PROBE_DEPTH, through_centre / 2)  # not a box corner's clip
+            if not hit.any():
+                continue
+            origins, t_in, t_out = origins[hit], t_in[hit], t_out[hit]
+            entries = origins + t_in[:, None] * d
+            depths = np.linspace(0, 1, 7) * (np.minimum(PROBE_DEPTH, t_out - t_in)[:, None] + PROBE_TUBE) - PROBE_TUBE
+            samples = entries[:, None] + depths[:, :, None] * d
+            near = observed.query(samples.reshape(-1, 3), distance_upper_bound=PROBE_TUBE)[0].reshape(len(entries), -1)
+            free = np.all(np.isinf(near), axis=1)
+            starts = origins[free] + _box_crossing(origins[free], d, shell)[0][:, None] * d
+            found.append((entries[free], np.broadcast_to(d, (int(free.sum()), 3)), (t_out - t_in)[free], starts))
+        if not found:
+            return np.empty((0, 3)), np.empty((0, 3)), np.empty(0), np.empty((0, 3))
+        return tuple(np.concatenate(parts) for parts in zip(*found))
+
+    def _start_flight(self, pose: np.ndarray, workspace: np.ndarray) -> bool:
+        """Plan a flight along the nearest untried probe line; False if there is none."""
+        if not self.observed:
+            return False
+        observed = cKDTree(np.concatenate(self.observed))
+        box = workspace + np.array([2 * SENSOR_SIZE, -2 * SENSOR_SIZE])
+        gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
+        entries, directions, lengths, starts = self.probe_lines(box, observed)
+        untried = np.ones(len(entries), dtype=bool)
+        if self.tried:
+            untried = cKDTree(np.array(self.tried)).query(entries, distance_upper_bound=TRIED_RADIUS)[0] > TRIED_RADIUS
+        candidates = np.flatnonzero(untried)
+        shell = box + np.array([[-SHELL], [SHELL]])
+        for i in candidates[np.argsort(np.linalg.norm(starts[candidates] - gel, axis=1))][:PLANS_PER_FLIGHT]:
+            path = self._path(pose, gel, starts[i], observed, shell, workspace)
+            if path is None:
+                continue
+            self.tried.append(entries[i])
+            press = int((np.linalg.norm(entries[i] - starts[i]) + lengths[i]) / STEP) + 1
+            self.plan = [("lift",), ("travel", path), ("turn", directions[i]), ("travel", [starts[i]]), ("press", press)]
+            self.flight_steps = 0
+            self.flights += 1
+            return True
+        return False
+
+    def _clear(self, pose: np.ndarray, start: np.ndarray, end: np.ndarray, obstacles: cKDTree, workspace: np.ndarray,
+               escape: float = 0.0) -> bool:
+        """The sensor (orientation of `pose`) moved with its gel centre from start to end keeps clear
+        of the observed points, except over the first `escape` m, and its origin ends in the workspace."""
+        offsets = _BODY @ pose[:3, :3].T - pose[:3, :3] @ GEL_CENTRE  # body points relative to the gel centre
+        length = np.linalg.norm(end - start)
+        t = np.linspace(min(1.0, escape / max(length, 1e-9)), 1, max(2, int(length / STEP) + 1))
+        body = (start + t[:, None] * (end - start))[:, None] + offsets
+        if obstacles.query(body.reshape(-1, 3), distance_upper_bound=CLEARANCE)[0].min() < CLEARANCE:
+            return False
+        origin = end - pose[:3, :3] @ GEL_CENTRE
+        return bool(np.all(origin >= workspace[0] + 0.005) and np.all(origin <= workspace[1] - 0.005))
+
+    def _path(self, pose, gel, goal, obstacles, shell, workspace) -> list[np.ndarray] | None:
+        """Gel-centre waypoints from `gel` (lifted) to `goal`: straight if clear, else the shortest
+        route through the corners, edge and face centres of the (2, 3) `shell` box."""
+        start = gel - 3 * STEP * pose[:3, 0]  # where the lift leaves the gel
+        if self._clear(pose, start, goal, obstacles, workspace, ESCAPE):
+            return [goal]
+        lo, hi = shell
+        nodes = [start, goal] + [np.array(c) for c in product(*zip(lo, (lo + hi) / 2, hi)) if not np.allclose(c, (lo + hi) / 2)]
+        best, queue, previous = {0: 0.0}, [(0.0, 0)], {}
+        while queue:
+            cost, i = heappop(queue)
+            if i == 1:
+                route = [1]
+                while route[-1] in previous:
+                    route.append(previous[route[-1]])
+                return [nodes[j] for j in reversed(route[:-1])]
+            if cost > best.get(i, np.inf):
+                continue
+            for j in range(1, len(nodes)):
+                step = np.linalg.norm(nodes[j] - nodes[i])
+                if j != i and cost + step < best.get(j, np.inf) and self._clear(pose, nodes[i], nodes[j], obstacles, workspace, ESCAPE * (i == 0)):
+                    best[j], previous[j] = cost + step, i
+                    heappush(queue, (cost + step, j))
+        return None
+
+    # -- flying ----------------------------------------------------------------------------
+
+    def _flight_action(self, pose: np.ndarray, info: dict, workspace: np.ndarray) -> int | None:
+        """The next move of the flight, or None when it is over."""
+        while self.plan:
+            phase = self.plan[0]
+            if phase[0] == "lift":
+                if info.get("touching") or self.flight_steps == 0:
+                    return 1  # -x: back off along the gel normal
+                self.plan.pop(0)
+            elif phase[0] == "travel":
+                action = self._towards(pose, phase[1][0], workspace)
+                if action is not None:
+                    return action
+                phase[1].pop(0)
+                if not phase[1]:
+                    self.plan.pop(0)
+            elif phase[0] == "turn":
+                action = self._turn(pose, phase[1])
+                if action is not None:
+                    return action
+                self.plan.pop(0)
+            elif phase[0] == "press":
+                if info.get("touching") or phase[1] <= 0:
+                    break
+                self.plan[0] = ("press", phase[1] - 1)
+                return FORWARD
+            else:  # feel
+                if info.get("touching") or not phase[1]:
+                    break
+                return phase[1].pop(0)
+        self.plan = []
+        return None
+
+    @staticmethod
+    def _towards(pose: np.ndarray, target: np.ndarray, workspace: np.ndarray) -> int | None:
+        """The translation that brings the gel centre nearest to `target`, None when within half a step."""
+        gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
+        best, best_gain = None, STEP / 2
+        for a in TRANSLATIONS:
+            moved = apply_action(pose, a, STEP, TURN_STEP)[:3, 3]
+            if np.any(moved < workspace[0] + 0.002) or np.any(moved > workspace[1] - 0.002):
+                continue
+            gain = np.linalg.norm(target - gel) - np.linalg.norm(target - (gel + moved - pose[:3, 3]))
+            if gain > best_gain:
+                best, best_gain = a, gain
+        return best
+
+    @staticmethod
+    def _turn(pose: np.ndarray, direction: np.ndarray) -> int | None:
+        """The rotation that best aligns the gel normal (sensor x) with `direction`, None when none helps."""
+        best, best_angle = None, np.arccos(np.clip(pose[:3, 0] @ direction, -1, 1)) - np.radians(1)
+        for a in ROTATIONS:
+            x = apply_action(pose, a, STEP, TURN_STEP)[:3, 0]
+            angle = np.arccos(np.clip(x @ direction, -1, 1))
+            if angle < best_angle:
+                best, best_angle = a, angle
+        return best
+
+    # -- policy ----------------------------------------------------------------------------
+
+    def _navigate(self, info: dict) -> int | None:
+        """The navigator's move this step, or None to let the explorer act."""
+        pose = np.asarray(info["pose"])
+        workspace = np.asarray(info["workspace"])
+        if self.plan:
+            self.flight_steps += 1
+            found_surface = len(self.recent) and self.recent[-1] >= 5 and self.flight_steps > 1
+            phase = self.plan[0]
+            if info.get("refused") and phase[0] in ("press", "feel"):  # the housing met the surface first
+                queue = list(FEEL) if phase[0] == "press" else phase[1]
+                while queue and queue[0] == FORWARD:  # the rest of a refused press
+                    queue.pop(0)
+                self.plan = [("feel", queue)]
+            elif info.get("refused") or found_surface or self.flight_steps > self.max_flight:
+                self.plan = []
+        elif len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points:
+            self.recent.clear()
+            if not self._start_flight(pose, workspace):
+                return None
+        if not self.plan:
+            return None
+        action = self._flight_action(pose, info, workspace)
+        if action is None:
+            self.recent.clear()
+        return action
+
+    def act(self, obs: np.ndarray, info: dict) -> int:
+        self._ingest(info)
+        action = self._navigate(info)
+        if action is None:
+            return self.explorer.act(obs, info)
+        self.explorer.rank(obs, info)  # keeps the explorer's memory (maps, visit counts) up to date
+        return action
+
+    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
+        self._ingest(info)
+        action = self._navigate(info)
+        order = self.explorer.rank(obs, info)
+        if action is None:
+            return order
+        return [action] + [a for a in order if a != action]
+
+
+__all__ = ["ProbeNavigator"]

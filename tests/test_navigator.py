@@ -1,0 +1,74 @@
+"""ProbeNavigator: probe lines into the object's box, and flights that find new surface in the real env."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from actexplore.env import ExplorationEnv
+from actexplore.env.actions import FORWARD
+from actexplore.policies import ProbeNavigator, load_policy, policy_state
+from actexplore.policies.base import Policy
+
+
+class PressOnly(Policy):
+    """An explorer that only ever presses forward: it stalls at its first touch."""
+
+    name = "press-only"
+
+    def rank(self, obs, info):
+        return [FORWARD] + [a for a in range(13) if a != FORWARD]
+
+
+def test_probe_lines_skip_the_explored_side_of_the_box():
+    """Lines whose first 20 mm inside the box pass near observed points are left out; the rest enter the box."""
+    from scipy.spatial import cKDTree
+
+    box = np.array([[-0.05, -0.025, 0.05], [0.05, 0.025, 0.15]])
+    y, z = np.meshgrid(np.linspace(-0.025, 0.025, 26), np.linspace(0.05, 0.15, 51))
+    face = np.column_stack([np.full(y.size, 0.05), y.ravel(), z.ravel()])  # the +x face, observed
+    entries, directions, lengths, starts = ProbeNavigator(PressOnly()).probe_lines(box, cKDTree(face))
+    assert len(entries) > 100 and np.all(lengths > 0.02 - 1e-9)
+    assert np.allclose(np.einsum("ij,ij->i", entries - starts, directions), np.linalg.norm(entries - starts, axis=1))
+    assert not np.any(np.isclose(directions, [-1, 0, 0]).all(axis=1))  # straight onto the observed face
+    assert np.any(np.isclose(directions, [1, 0, 0]).all(axis=1))  # onto the opposite face
+    assert np.all(entries >= box[0] - 1e-9) and np.all(entries <= box[1] + 1e-9)
+    assert np.all(np.linalg.norm(directions, axis=1).round(6) == 1)
+
+
+def test_a_flight_finds_new_surface_for_a_stalled_explorer():
+    """Pressing alone stalls at the first touch; with the navigator the same explorer covers more."""
+    ious = {}
+    for name, policy in [("alone", PressOnly()), ("navigated", ProbeNavigator(PressOnly(), stall_steps=20))]:
+        env = ExplorationEnv("cube", iou_stop=None, horizon=600)
+        obs, info = env.reset(seed=0)
+        policy.reset()
+        for _ in range(600):
+            obs, _, term, trunc, info = env.step(policy.act(obs, info))
+            if term or trunc:
+                break
+        assert not info["left_workspace"]
+        ious[name] = info["iou"]
+        if name == "navigated":
+            assert policy.flights >= 2
+    assert ious["navigated"] > 2 * ious["alone"]
+
+
+def test_nav_specs_wrap_any_policy():
+    policy = load_policy("heuristic+nav", seed=0)
+    assert isinstance(policy, ProbeNavigator) and policy.name == "heuristic+nav"
+    assert policy_state("bundled:amb-tts-bc+nav") == "tts"
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=20)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    order = policy.rank(obs, info)
+    assert sorted(order) == list(range(13))
+
+
+def test_probe_lines_cross_a_box_thinner_than_the_probe_depth():
+    """A thin object's flat faces (the box 5 mm thick along z) are probed along z."""
+    from scipy.spatial import cKDTree
+
+    box = np.array([[-0.05, -0.03, 0.0975], [0.05, 0.03, 0.1025]])
+    entries, directions, lengths, _ = ProbeNavigator(PressOnly()).probe_lines(box, cKDTree([[1.0, 1.0, 1.0]]))
+    along_z = np.isclose(np.abs(directions[:, 2]), 1)
+    assert along_z.any() and np.allclose(lengths[along_z], 0.005)
