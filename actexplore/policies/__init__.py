@@ -79,7 +79,7 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     path = _model_path(base)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
