@@ -18,6 +18,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Sequence
@@ -134,19 +135,20 @@ def evaluate(
 
     if workers == 1:
         for job in jobs:
-            finished(job, lambda job=job: run_episode(job))
-    pending = jobs if workers > 1 else []
-    for attempt in range(2):  # a worker killed by a native crash breaks the pool: its unfinished jobs get one new pool
-        if not pending:
-            break
-        with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as pool:
-            futures = {pool.submit(run_episode, job): job for job in pending}
-            pending = []
-            for fut in as_completed(futures):
-                if attempt == 0 and isinstance(fut.exception(), BrokenProcessPool):
-                    pending.append(futures[fut])
-                else:
-                    finished(futures[fut], fut.result)
+            finished(job, partial(run_episode, job))
+    else:
+        pending = jobs
+        for attempt in range(2):  # a worker killed by a native crash breaks the pool: its unfinished jobs get one new pool
+            with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as pool:
+                futures = {pool.submit(run_episode, job): job for job in pending}
+                pending = []
+                for fut in as_completed(futures):
+                    if attempt == 0 and isinstance(fut.exception(), BrokenProcessPool):
+                        pending.append(futures[fut])
+                    else:
+                        finished(futures[fut], fut.result)
+            if not pending:
+                break
     order = {(j.object, j.policy, j.seed): i for i, j in enumerate(all_jobs)}
     rows.sort(key=lambda r: order[(r["object"], r["policy"], r["seed"])])
     if rows:

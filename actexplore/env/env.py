@@ -26,9 +26,17 @@ class ApproachError(RuntimeError):
     """The first-touch approach found no surface."""
 
 
+WORKSPACE_MARGIN = np.array([-2 * SENSOR_SIZE, 2 * SENSOR_SIZE])  # (2, 3) m: twice the sensor's size per axis
+
+
 def workspace_bounds(object_bounds: np.ndarray) -> np.ndarray:
     """(2, 3) workspace: the object's box grown on every side by twice the sensor's size along that axis."""
-    return object_bounds + np.array([-2 * SENSOR_SIZE, 2 * SENSOR_SIZE])
+    return object_bounds + WORKSPACE_MARGIN
+
+
+def object_box(workspace: np.ndarray) -> np.ndarray:
+    """(2, 3) the object's box a workspace was grown from (the inverse of `workspace_bounds`)."""
+    return np.asarray(workspace) - WORKSPACE_MARGIN
 
 
 class ExplorationEnv(gym.Env):

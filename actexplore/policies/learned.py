@@ -10,13 +10,13 @@ import numpy as np
 import torch
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
-from actexplore.env.config import ExploreConfig
+from actexplore.env.config import PRESETS
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy
 from actexplore.policies.heuristic import pose_key
 from actexplore.sim.sensor import COLS
 
-PAPER_STEPS = ExploreConfig()  # T_s and R_s of the moves the visit penalty looks ahead along
+PAPER_STEPS = PRESETS["paper"]  # T_s and R_s of the moves the visit penalty looks ahead along
 
 
 class LearnedPolicy(Policy):

@@ -32,11 +32,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from actexplore.env.actions import FORWARD, apply_action
+from actexplore.env.config import PRESETS
+from actexplore.env.env import object_box
 from actexplore.policies.base import Policy
-from actexplore.sim.sensor import GEL_CENTRE, HOUSING, SENSOR_SIZE
+from actexplore.sim.sensor import GEL_CENTRE, HOUSING
 
-STEP = 0.004  # m, the paper's T_s
-TURN_STEP = np.radians(15)  # the paper's R_s
+STEP, TURN_STEP = PRESETS["paper"].translation_step, PRESETS["paper"].rotation_step  # the paper's T_s (m), R_s (rad)
 LINE_SPACING = 0.012  # m between probe lines of one direction
 PROBE_TUBE = 0.010  # m: a probe line's first PROBE_DEPTH inside the box (all of it, if shorter) keeps this far from observed points
 PROBE_DEPTH = 0.020  # m
@@ -131,7 +132,7 @@ class ProbeNavigator(Policy):
         if not self.observed:
             return False
         observed = cKDTree(np.concatenate(self.observed))
-        box = workspace + np.array([2 * SENSOR_SIZE, -2 * SENSOR_SIZE])
+        box = object_box(workspace)
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
         entries, directions, lengths, starts = self.probe_lines(box, observed)
         untried = np.ones(len(entries), dtype=bool)
