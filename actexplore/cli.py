@@ -86,6 +86,8 @@ def train(
     state: str = typer.Option("tts", "--state", help="depth | tta | tts"),
     reward: str = typer.Option("amb", "--reward", help="tm | am | amb"),
     lstm: bool = typer.Option(False, "--lstm", help="RecurrentPPO with MlpLstmPolicy (use with --state depth)"),
+    memory: bool = typer.Option(False, "--memory", help="add the episode-memory features (novelty and visits of each move, "
+                                "frontier direction, stall) to the state; not with --lstm"),
     preset: str = typer.Option("paper", "--preset", help="paper | reference"),
     objects: str = typer.Option("sphere,cube,cylinder,capsule,ellipsoid,plate,torus", "--objects",
                                 help="comma-separated training objects (catalog names or procedural shapes of actexplore/shapes.py)"),
@@ -114,7 +116,7 @@ def train(
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
                      checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, net_arch=[int(v) for v in net.split(",")] if net else None)
-    cfg = TrainConfig(state=state, reward=reward, lstm=lstm, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
+    cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
                       steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
                       **{k: v for k, v in overrides.items() if v is not None})
     try:
@@ -125,6 +127,8 @@ def train(
         make_config(preset)
         if state not in STATES or reward not in REWARDS:
             raise ValueError(f"state must be one of {', '.join(STATES)} and reward one of {', '.join(REWARDS)}")
+        if memory and lstm:
+            raise ValueError("--memory and --lstm do not combine: the LSTM is the recurrent model's own memory")
     except ValueError as exc:
         fail(str(exc))
     bar = None  # PPO's bar, opened at its first step (after the imitation bar, with --bc-steps)

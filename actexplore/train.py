@@ -37,6 +37,7 @@ class TrainConfig:
     state: str = "tts"
     reward: str = "amb"
     lstm: bool = False
+    memory: bool = False  # add the episode-memory features (actexplore/policies/memory.py) to the state
     preset: str = "paper"
     objects: list[str] = field(default_factory=lambda: list(TRAINING_OBJECTS))
     steps: int = 300_000
@@ -86,15 +87,27 @@ class PooledFlatten(nn.Module):
 
 
 class PooledDepth(BaseFeaturesExtractor):
-    """Average-pools the (80, W) tactile state and flattens it (no learned weights)."""
+    """Average-pools the (80, W) tactile state and flattens it (no learned weights); with a memory
+    (a Dict space, see `memory_space`) the (43,) memory features are appended."""
 
-    def __init__(self, observation_space: gym.spaces.Box, pool: int = 4):
-        rows, cols = observation_space.shape
-        super().__init__(observation_space, (rows // pool) * (cols // pool))
+    def __init__(self, observation_space: gym.spaces.Box | gym.spaces.Dict, pool: int = 4):
+        with_memory = isinstance(observation_space, gym.spaces.Dict)
+        rows, cols = (observation_space["tactile"] if with_memory else observation_space).shape
+        extra = observation_space["memory"].shape[0] if with_memory else 0
+        super().__init__(observation_space, (rows // pool) * (cols // pool) + extra)
         self.net = PooledFlatten(pool)
 
-    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+    def forward(self, observations: torch.Tensor | dict) -> torch.Tensor:
+        if isinstance(observations, dict):
+            return torch.cat([self.net(observations["tactile"]), observations["memory"]], dim=1)
         return self.net(observations)
+
+
+def batch_of_one(obs: np.ndarray | dict) -> torch.Tensor | dict:
+    """One observation (array, or dict of arrays) as a batch of one in tensors."""
+    if isinstance(obs, dict):
+        return {k: torch.as_tensor(np.asarray(v, dtype=np.float32)[None]) for k, v in obs.items()}
+    return torch.as_tensor(np.asarray(obs, dtype=np.float32)[None])
 
 
 def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
@@ -105,6 +118,7 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
         from stable_baselines3.common.monitor import Monitor
 
         from actexplore.env import ExplorationEnv
+        from actexplore.policies.memory import MemoryObservation
         from actexplore.shapes import resolve_objects
 
         env = ExplorationEnv(
@@ -116,6 +130,8 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
             horizon=cfg.horizon,
             iou_stop=cfg.iou_stop,
         )
+        if cfg.memory:
+            env = MemoryObservation(env)
         env = Monitor(env)
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
@@ -159,7 +175,7 @@ def build_model(cfg: TrainConfig, env, tensorboard_log: str | None):
         return RecurrentPPO("MlpLstmPolicy", env, policy_kwargs=policy_kwargs, **common)
     from stable_baselines3 import PPO
 
-    return PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, **common)
+    return PPO("MultiInputPolicy" if cfg.memory else "MlpPolicy", env, policy_kwargs=policy_kwargs, **common)
 
 
 BC_CHECK_EVERY = 200  # heuristic steps between progress/stop checks while collecting demonstrations
@@ -174,7 +190,6 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
     """
     from actexplore.policies.heuristic import HeuristicPolicy
 
-    pool = PooledFlatten(cfg.pool)
     feats, actions, returns = [], [], []
     episode = 0
     env = None
@@ -182,14 +197,15 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
         if tick is not None:
             tick(0, 0)
         env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon}), 0)()
+        extractor = PooledDepth(env.observation_space, cfg.pool)
         with torch.no_grad():
             while len(actions) < steps:
                 policy = HeuristicPolicy(seed=cfg.seed * 1000 + episode)
                 obs, info = env.reset(seed=cfg.seed * 1000 + episode)
                 rewards = []
                 while True:
-                    action = policy.act(obs, info)
-                    feats.append(pool(torch.as_tensor(obs[None])).numpy()[0].astype(np.float16))
+                    action = policy.act(obs["tactile"] if cfg.memory else obs, info)
+                    feats.append(extractor(batch_of_one(obs)).numpy()[0].astype(np.float16))
                     actions.append(action)
                     obs, reward, term, trunc, info = env.step(action)
                     rewards.append(reward)
@@ -438,7 +454,8 @@ def train(
     card = dict(
         card_version=CARD_VERSION,
         name=out.name,
-        algorithm="RecurrentPPO (sb3-contrib, MlpLstmPolicy)" if cfg.lstm else "PPO (stable-baselines3, MlpPolicy)",
+        algorithm="RecurrentPPO (sb3-contrib, MlpLstmPolicy)" if cfg.lstm
+        else f"PPO (stable-baselines3, {'MultiInputPolicy' if cfg.memory else 'MlpPolicy'})",
         config=asdict(cfg),
         steps=state["steps"],
         wall_s=round(state["wall_s"], 1),
@@ -478,7 +495,7 @@ def card_markdown(card: dict) -> str:
         f"# Model card: {card['name']}",
         "",
         f"- Algorithm: {card['algorithm']}",
-        f"- State: `{cfg['state']}`{' + LSTM' if cfg['lstm'] else ''}, reward: `{cfg['reward']}`, preset: `{cfg['preset']}`",
+        f"- State: `{cfg['state']}`{' + LSTM' if cfg['lstm'] else ''}{' + memory' if cfg.get('memory') else ''}, reward: `{cfg['reward']}`, preset: `{cfg['preset']}`",
         f"- Training objects: {', '.join(cfg['objects'])}",
         f"- Steps: {card['steps']:,} in {card['wall_min']} min wall ({card['steps_per_s']} steps/s), {card['episodes']} episodes",
         f"- Final training IoU ({card['final_window']}): {'n/a' if iou is None else f'{100 * iou:.1f} %'}",
@@ -506,4 +523,4 @@ def card_markdown(card: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["PooledDepth", "TrainConfig", "card_markdown", "imitate", "load_algorithm", "save_checkpoint", "train", "write_card"]
+__all__ = ["PooledDepth", "TrainConfig", "batch_of_one", "card_markdown", "imitate", "load_algorithm", "save_checkpoint", "train", "write_card"]

@@ -44,8 +44,9 @@ class ExplorationEnv(gym.Env):
 
     Observation: the encoded state (see StateEncoder), float32 in [0, 1].
     Action: Discrete(13): +-x, +-y, +-z, +-rx, +-ry, +-rz in the sensor frame, then touch recovery.
-    `info`: iou, contact_area, pose (4x4), step, touching, refused, object, new_points ((M, 3) world
-    points in voxels first seen this step), workspace ((2, 3) bounds of the sensor origin, m),
+    `info`: iou, contact_area, pose (4x4), step, action (the one just taken; None after reset), touching,
+    refused, object, new_points ((M, 3) world points in voxels first seen this step), workspace ((2, 3)
+    bounds of the sensor origin, m), translation_step (m) and rotation_step (rad) of the moves,
     left_workspace, and the reward terms.
     """
 
@@ -118,7 +119,7 @@ class ExplorationEnv(gym.Env):
         self.reward_model.reset(self.pose)
         self._reading = reading
         obs = self.encoder.push(reading.depth / Z_RANGE)
-        return obs, self._info(reading, None)
+        return obs, self._info(reading, None, None)
 
     def _first_touch(self) -> Reading:
         """Approach from the +x side of the workspace, gel facing world -x, until 5 % of the gel touches.
@@ -190,21 +191,24 @@ class ExplorationEnv(gym.Env):
         covered = c.iou_stop is not None and iou is not None and iou >= c.iou_stop
         truncated = self.steps >= c.horizon and not (left or covered)
         obs = self.encoder.push(reading.depth / Z_RANGE)
-        info = self._info(reading, terms)
+        info = self._info(reading, action, terms)
         info.update(left_workspace=left, iou_stop=covered)
         return obs, float(reward), bool(left or covered), bool(truncated), info
 
-    def _info(self, reading: Reading, terms) -> dict:
+    def _info(self, reading: Reading, action: int | None, terms) -> dict:
         info = {
             "iou": self.coverage.iou if self.coverage is not None else None,
             "contact_area": reading.contact_area,
             "pose": reading.pose.copy(),
             "step": self.steps,
+            "action": action,
             "touching": reading.contact_area > 0,
             "refused": reading.refused,
             "object": self.object_name,
             "new_points": self.new_points,
             "workspace": self.workspace.copy(),
+            "translation_step": self.config.translation_step,
+            "rotation_step": self.config.rotation_step,
         }
         if terms is not None:
             info.update(

@@ -26,28 +26,18 @@ from collections import defaultdict
 import numpy as np
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY
+from actexplore.env.config import PRESETS
 from actexplore.policies.base import Policy
+from actexplore.policies.memory import VoxelMap, pose_key
 from actexplore.sim.sensor import COLS, GEL_CENTRE
 
-VOXEL = 0.0025  # m, map voxels
-# the map is a dense grid over a fixed world box around the object centre (0, 0, 0.10) m
-GRID_CELLS = 200  # per axis: 0.5 m
-GRID_ORIGIN = np.array([-0.25, -0.25, -0.15])
-STEP = 0.004  # m, the paper's T_s
 FORWARD, BACK = 0, 1
 SLIDES = (2, 3, 4, 5)  # +y, -y, +z, -z
 # the rotation that turns the gel towards a surface that falls away ahead of a slide
 TURN = {2: 11, 3: 10, 4: 8, 5: 9}
 REVERSE = {2: 3, 3: 2, 4: 5, 5: 4}
-_NEIGHBOURS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
 # gel footprint sample points in the sensor frame (centre and four inner corners)
 _FOOTPRINT = GEL_CENTRE + np.array([[0.001, 0, 0], [0.001, 0.007, 0.010], [0.001, -0.007, 0.010], [0.001, 0.007, -0.010], [0.001, -0.007, -0.010]])
-
-
-def pose_key(pose: np.ndarray) -> tuple:
-    """A sensor pose's visit-count key: its gel centre on a 4 mm grid and its gel direction rounded to thirds."""
-    gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-    return tuple(np.floor(gel / 0.004).astype(int)) + tuple(np.round(pose[:3, 0] * 3).astype(int))
 
 
 class HeuristicPolicy(Policy):
@@ -63,9 +53,7 @@ class HeuristicPolicy(Policy):
         self.reset()
 
     def reset(self) -> None:
-        self.occupied = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # voxels holding observed points
-        self.seen = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # ... dilated by one voxel
-        self.any_observed = False
+        self.map = VoxelMap()
         self.visits: dict[tuple, int] = defaultdict(int)
         self.failed: dict[tuple, int] = defaultdict(int)
         self.heading = int(self.rng.choice(SLIDES))
@@ -73,59 +61,19 @@ class HeuristicPolicy(Policy):
         self.turn_after_recovery = False
         self.last_action: int | None = None
         self.last_pose: np.ndarray | None = None
-        self.frontier: np.ndarray = np.empty((0, 3))
         self.steps = 0
+        self.step_size = PRESETS["paper"].translation_step  # m, T_s; each step's info says the env's own
         self.contact_key: tuple | None = None
         self.contact_action: int | None = None
 
-    # -- maps ------------------------------------------------------------------------------
-
-    def _index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) voxel indices of world points and the mask of those inside the grid."""
-        idx = np.floor((np.asarray(points, dtype=float) - GRID_ORIGIN) / VOXEL).astype(np.int64)
-        inside = np.all((idx >= 1) & (idx < GRID_CELLS - 2), axis=-1)
-        return idx, inside
-
-    def _ingest(self, points) -> None:
-        if points is None or not len(points):
-            return
-        idx, inside = self._index(points)
-        idx = idx[inside]
-        if not len(idx):
-            return
-        self.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        self.any_observed = True
-        for n in _NEIGHBOURS:
-            near = idx + n
-            self.seen[near[:, 0], near[:, 1], near[:, 2]] = True
-
-    def _seen_many(self, points: np.ndarray) -> np.ndarray:
-        """(N,) True where an observed point lies in the 3 x 3 x 3 voxels around each point."""
-        idx, inside = self._index(points)
-        out = np.zeros(len(idx), dtype=bool)
-        ok = idx[inside]
-        out[inside] = self.seen[ok[:, 0], ok[:, 1], ok[:, 2]]
-        return out
+    # -- map ---------------------------------------------------------------------------------
 
     def _unseen_ahead(self, pose: np.ndarray, direction: np.ndarray) -> float:
         """Weighted share of unobserved footprint points 1, 2 and 3 steps along `direction` (world, unit)."""
         foot = _FOOTPRINT @ pose[:3, :3].T + pose[:3, 3]
-        shifted = (foot[None] + (np.arange(1, 4) * STEP)[:, None, None] * direction).reshape(-1, 3)
-        unseen = ~self._seen_many(shifted).reshape(3, -1)
+        shifted = (foot[None] + (np.arange(1, 4) * self.step_size)[:, None, None] * direction).reshape(-1, 3)
+        unseen = ~self.map.seen_many(shifted).reshape(3, -1)
         return float(np.array([0.5, 0.3, 0.2]) @ unseen.mean(axis=1))
-
-    def _update_frontier(self) -> None:
-        if not self.any_observed:
-            self.frontier = np.empty((0, 3))
-            return
-        keys = np.argwhere(self.occupied)
-        keys = keys[:: max(1, len(keys) // 3000)]
-        keys = keys[np.all((keys >= 2) & (keys < GRID_CELLS - 3), axis=1)]
-        counts = np.zeros(len(keys), dtype=int)
-        for n in _NEIGHBOURS:
-            near = keys + 2 * n
-            counts += self.occupied[near[:, 0], near[:, 1], near[:, 2]]
-        self.frontier = (keys[counts <= 10] + 0.5) * VOXEL + GRID_ORIGIN
 
     @staticmethod
     def _direction(pose: np.ndarray, slide: int) -> np.ndarray:
@@ -182,18 +130,18 @@ class HeuristicPolicy(Policy):
         for a in SLIDES:
             d = self._direction(pose, a)
             nxt = pose.copy()
-            nxt[:3, 3] += STEP * d
+            nxt[:3, 3] += self.step_size * d
             scores[a] = 2.0 * self._unseen_ahead(pose, d) - 0.3 * self.visits.get(pose_key(nxt), 0) - self.failed.get((key, a), 0)
             scores[a] += 1e-3 * self.rng.random() - (1.0 if looping and a == self.heading else 0.0)
         if looping and self.visits[key] > 6 and self.rng.random() < 0.5:
             return int(self.rng.choice((6, 7, 8, 9, 10, 11)))
         if max(scores.values()) < 0.1:
-            if self.steps % 25 == 0 or not len(self.frontier):
-                self._update_frontier()
-            if len(self.frontier):
-                gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-                d = self.frontier - gel
-                target = self.frontier[np.argmin(np.einsum("ij,ij->i", d, d))] - gel
+            if self.steps % 25 == 0 or not len(self.map.frontier):
+                self.map.update_frontier()
+            gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
+            target = self.map.nearest_frontier(gel)
+            if target is not None:
+                target = target - gel
                 target /= np.linalg.norm(target) + 1e-9
                 for a in SLIDES:
                     scores[a] += 1.5 * float(self._direction(pose, a) @ target)
@@ -205,7 +153,8 @@ class HeuristicPolicy(Policy):
 
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         self.steps += 1
-        self._ingest(info.get("new_points"))
+        self.step_size = float(info.get("translation_step", self.step_size))
+        self.map.add(info.get("new_points"))
         best = self._choose(info, obs)
         pose = np.asarray(info["pose"])
         self.last_action, self.last_pose = best, pose

@@ -13,10 +13,10 @@ from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
 from actexplore.env.config import PRESETS
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy
-from actexplore.policies.heuristic import pose_key
+from actexplore.policies.memory import ExplorationMemory, pose_key
 from actexplore.sim.sensor import COLS
 
-PAPER_STEPS = PRESETS["paper"]  # T_s and R_s of the moves the visit penalty looks ahead along
+PAPER_STEPS = PRESETS["paper"]  # T_s and R_s of the moves, where `info` does not give the env's own
 
 
 class LearnedPolicy(Policy):
@@ -29,6 +29,9 @@ class LearnedPolicy(Policy):
     `visit_penalty` c > 0 adds a memory the model lacks: each move's probability is multiplied by
     exp(-c * visits), visits being how often this episode's sensor has been at the pose that move
     leads to (the heuristic's pose key: the gel centre on a 4 mm grid and the gel's direction).
+
+    A model trained with `--memory` sees the ExplorationMemory features too; the policy keeps that
+    memory from the `info` of each step, so call `rank` or `act` once per step with it.
     """
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
@@ -46,6 +49,7 @@ class LearnedPolicy(Policy):
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
         self.visit_penalty = visit_penalty
+        self.memory = ExplorationMemory() if self.card.get("config", {}).get("memory") else None
         self.reset()
 
     def reset(self) -> None:
@@ -53,12 +57,15 @@ class LearnedPolicy(Policy):
         self._episode_start = np.ones((1,), dtype=bool)
         self.visits: dict[tuple, int] = defaultdict(int)
         self.last_contact_pose: np.ndarray | None = None
+        if self.memory is not None:
+            self.memory.reset()
 
     def adapt(self, obs: np.ndarray) -> np.ndarray:
         """The model's own state from a wider TTS state (80 x 60k, newest first): its first frame for
         `depth`, the TTA weighted mean of its k frames for `tta`; other observations pass unchanged."""
         obs = np.asarray(obs, dtype=np.float32)
-        want = self.model.observation_space.shape
+        space = self.model.observation_space
+        want = (space["tactile"] if self.memory is not None else space).shape
         if obs.shape == want or obs.ndim != 2 or obs.shape[1] % COLS or want[1] != COLS:
             return obs
         frames = obs.reshape(obs.shape[0], -1, COLS).transpose(1, 0, 2)  # (k, 80, 60), newest first
@@ -69,10 +76,18 @@ class LearnedPolicy(Policy):
         return frames[0]
 
     @torch.no_grad()
-    def probabilities(self, obs: np.ndarray) -> np.ndarray:
-        """(13,) action probabilities for one observation (advances the LSTM state of a recurrent model)."""
+    def probabilities(self, obs: np.ndarray, info: dict | None = None) -> np.ndarray:
+        """(13,) action probabilities for one observation (advances the LSTM state of a recurrent model,
+        and the memory of a model with memory, which needs this step's `info`)."""
+        from actexplore.train import batch_of_one
+
         policy = self.model.policy
-        obs_t = torch.as_tensor(self.adapt(obs)[None])
+        if self.memory is not None:
+            if info is None:
+                raise ValueError(f"{self.name} was trained with memory: its probabilities need the step's info")
+            obs_t = batch_of_one({"tactile": self.adapt(obs), "memory": self.memory.update(info)})
+        else:
+            obs_t = batch_of_one(self.adapt(obs))
         if self.recurrent:
             from sb3_contrib.common.recurrent.type_aliases import RNNStates
 
@@ -90,14 +105,16 @@ class LearnedPolicy(Policy):
 
     def _weighted(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """(13,) the model's probabilities, times the visit penalty when it is on (see the class doc)."""
-        probs = self.probabilities(obs)
+        probs = self.probabilities(obs, info)
         if self.visit_penalty <= 0 or "pose" not in info:
             return probs
         pose = np.asarray(info["pose"])
         self.visits[pose_key(pose)] += 1
         if info.get("touching"):
             self.last_contact_pose = pose
-        nexts = [apply_action(pose, a, PAPER_STEPS.translation_step, PAPER_STEPS.rotation_step) for a in range(TOUCH_RECOVERY)]
+        t_step = info.get("translation_step", PAPER_STEPS.translation_step)
+        r_step = info.get("rotation_step", PAPER_STEPS.rotation_step)
+        nexts = [apply_action(pose, a, t_step, r_step) for a in range(TOUCH_RECOVERY)]
         nexts.append(pose if self.last_contact_pose is None else self.last_contact_pose)
         visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])
         return probs * np.exp(-self.visit_penalty * visits)

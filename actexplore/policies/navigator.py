@@ -37,7 +37,8 @@ from actexplore.env.env import object_box
 from actexplore.policies.base import Policy
 from actexplore.sim.sensor import GEL_CENTRE, HOUSING
 
-STEP, TURN_STEP = PRESETS["paper"].translation_step, PRESETS["paper"].rotation_step  # the paper's T_s (m), R_s (rad)
+PATH_SAMPLE = 0.004  # m between the sample positions of a clearance check
+LIFT = 0.012  # m: a path starts this far back along the gel normal, where the lift leaves the surface
 LINE_SPACING = 0.012  # m between probe lines of one direction
 PROBE_TUBE = 0.010  # m: a probe line's first PROBE_DEPTH inside the box (all of it, if shorter) keeps this far from observed points
 PROBE_DEPTH = 0.020  # m
@@ -80,6 +81,8 @@ class ProbeNavigator(Policy):
 
     def reset(self) -> None:
         self.explorer.reset()
+        # the moves' T_s (m) and R_s (rad): the paper's until an info gives the env's own
+        self.step, self.turn_step = PRESETS["paper"].translation_step, PRESETS["paper"].rotation_step
         self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.tried: list[np.ndarray] = []
@@ -89,6 +92,8 @@ class ProbeNavigator(Policy):
         self.flights = 0
 
     def _ingest(self, info: dict) -> None:
+        self.step = float(info.get("translation_step", self.step))
+        self.turn_step = float(info.get("rotation_step", self.turn_step))
         points = info.get("new_points")
         count = 0 if points is None else len(points)
         self.recent.append(count)
@@ -145,7 +150,7 @@ class ProbeNavigator(Policy):
             if path is None:
                 continue
             self.tried.append(entries[i])
-            press = int((np.linalg.norm(entries[i] - starts[i]) + lengths[i]) / STEP) + 1
+            press = int((np.linalg.norm(entries[i] - starts[i]) + lengths[i]) / self.step) + 1
             self.plan = [("lift",), ("travel", path), ("turn", directions[i]), ("travel", [starts[i]]), ("press", press)]
             self.flight_steps = 0
             self.flights += 1
@@ -158,7 +163,7 @@ class ProbeNavigator(Policy):
         of the observed points, except over the first `escape` m, and its origin ends in the workspace."""
         offsets = _BODY @ pose[:3, :3].T - pose[:3, :3] @ GEL_CENTRE  # body points relative to the gel centre
         length = np.linalg.norm(end - start)
-        t = np.linspace(min(1.0, escape / max(length, 1e-9)), 1, max(2, int(length / STEP) + 1))
+        t = np.linspace(min(1.0, escape / max(length, 1e-9)), 1, max(2, int(length / PATH_SAMPLE) + 1))
         body = (start + t[:, None] * (end - start))[:, None] + offsets
         if obstacles.query(body.reshape(-1, 3), distance_upper_bound=CLEARANCE)[0].min() < CLEARANCE:
             return False
@@ -168,7 +173,7 @@ class ProbeNavigator(Policy):
     def _path(self, pose, gel, goal, obstacles, shell, workspace) -> list[np.ndarray] | None:
         """Gel-centre waypoints from `gel` (lifted) to `goal`: straight if clear, else the shortest
         route through the corners, edge and face centres of the (2, 3) `shell` box."""
-        start = gel - 3 * STEP * pose[:3, 0]  # where the lift leaves the gel
+        start = gel - LIFT * pose[:3, 0]
         if self._clear(pose, start, goal, obstacles, workspace, ESCAPE):
             return [goal]
         lo, hi = shell
@@ -224,13 +229,12 @@ class ProbeNavigator(Policy):
         self.plan = []
         return None
 
-    @staticmethod
-    def _towards(pose: np.ndarray, target: np.ndarray, workspace: np.ndarray) -> int | None:
+    def _towards(self, pose: np.ndarray, target: np.ndarray, workspace: np.ndarray) -> int | None:
         """The translation that brings the gel centre nearest to `target`, None when within half a step."""
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-        best, best_gain = None, STEP / 2
+        best, best_gain = None, self.step / 2
         for a in TRANSLATIONS:
-            moved = apply_action(pose, a, STEP, TURN_STEP)[:3, 3]
+            moved = apply_action(pose, a, self.step, self.turn_step)[:3, 3]
             if np.any(moved < workspace[0] + 0.002) or np.any(moved > workspace[1] - 0.002):
                 continue
             gain = np.linalg.norm(target - gel) - np.linalg.norm(target - (gel + moved - pose[:3, 3]))
@@ -238,12 +242,11 @@ class ProbeNavigator(Policy):
                 best, best_gain = a, gain
         return best
 
-    @staticmethod
-    def _turn(pose: np.ndarray, direction: np.ndarray) -> int | None:
+    def _turn(self, pose: np.ndarray, direction: np.ndarray) -> int | None:
         """The rotation that best aligns the gel normal (sensor x) with `direction`, None when none helps."""
         best, best_angle = None, np.arccos(np.clip(pose[:3, 0] @ direction, -1, 1)) - np.radians(1)
         for a in ROTATIONS:
-            x = apply_action(pose, a, STEP, TURN_STEP)[:3, 0]
+            x = apply_action(pose, a, self.step, self.turn_step)[:3, 0]
             angle = np.arccos(np.clip(x @ direction, -1, 1))
             if angle < best_angle:
                 best, best_angle = a, angle
