@@ -238,6 +238,7 @@ def test_gym_make_with_all_options(objects_dir):
     obs, reward, terminated, truncated, info = env.step(4)
     for key in ("iou", "contact_area", "pose", "step", "touching", "workspace", "r_area", "n_hat", "revisit", "recovery"):
         assert key in info
+    assert info["action"] == 4 and (info["translation_step"], info["rotation_step"]) == (0.001, np.radians(15))
     env.close()
 
 

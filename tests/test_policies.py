@@ -120,3 +120,17 @@ def test_visit_penalty_discounts_moves_back_to_visited_poses():
     assert np.isclose(weighted[2] / plain[2], 1.0)
     with pytest.raises(PolicyError, match="learned models only"):
         load_policy("heuristic+visits")
+
+
+def test_learned_policy_never_moves_out_of_the_workspace():
+    """Moves that would leave the workspace rank last and are never taken (METHOD.md's robot rule)."""
+    policy = load_policy(DEFAULT_POLICY, seed=0)
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    origin = info["pose"][:3, 3]
+    tight = dict(info, workspace=np.stack([origin - 0.001, origin + 0.001]))  # every translation leaves it
+    assert set(policy.rank(obs, tight)[-6:]) == set(range(6))
+    assert all(policy.act(obs, tight) >= 6 for _ in range(30))
+    free = LearnedPolicy(policy.path, seed=0, stay_inside=False)
+    assert set(free.rank(obs, tight)[-6:]) != set(range(6))  # the model alone prefers some translations
+    env.close()
