@@ -10,6 +10,7 @@ import typer
 from tqdm import tqdm
 
 from actexplore.objects import ObjectError, catalog, default_objects_dir, load_object
+from actexplore.policies import DEFAULT_POLICY
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Active tactile exploration of unknown objects.")
 objects_app = typer.Typer(no_args_is_help=True, help="List and download objects.")
@@ -27,7 +28,7 @@ def fail(message: str) -> None:
 @app.command()
 def explore(
     object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill) or a mesh file"),
-    policy: str = typer.Option("bundled:amb-tts-bc", "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip, optionally +visits (learned) and/or +nav (default: the best bundled policy)"),
+    policy: str = typer.Option(DEFAULT_POLICY, "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip, optionally +visits (learned) and/or +nav (default: the best bundled policy)"),
     steps: int = typer.Option(2000, "--steps", min=1, help="steps after the first touch"),
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("runs/explore"), "--out", help="output directory"),
@@ -86,8 +87,9 @@ def train(
     state: str = typer.Option("tts", "--state", help="depth | tta | tts"),
     reward: str = typer.Option("amb", "--reward", help="tm | am | amb"),
     lstm: bool = typer.Option(False, "--lstm", help="RecurrentPPO with MlpLstmPolicy (use with --state depth)"),
-    memory: bool = typer.Option(False, "--memory", help="add the episode-memory features (novelty and visits of each move, "
-                                "frontier direction, stall) to the state; not with --lstm"),
+    memory: Optional[bool] = typer.Option(None, "--memory/--no-memory",
+                                          help="add the episode-memory features (novelty and visits of each move, frontier "
+                                          "direction, stall) to the state (default: on, off with --lstm)"),
     preset: str = typer.Option("paper", "--preset", help="paper | reference"),
     objects: str = typer.Option("sphere,cube,cylinder,capsule,ellipsoid,plate,torus", "--objects",
                                 help="comma-separated training objects (catalog names or procedural shapes of actexplore/shapes.py)"),
@@ -103,8 +105,8 @@ def train(
     net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
-    iou_stop: Optional[float] = typer.Option(None, "--iou-stop", min=0.0, max=1.0,
-                                             help="end a training episode at this surface IoU (default 0.9, METHOD.md; 1 = only at the horizon)"),
+    iou_stop: float = typer.Option(0.97, "--iou-stop", min=0.0, max=1.0,
+                                   help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
@@ -116,6 +118,7 @@ def train(
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
                      checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, net_arch=[int(v) for v in net.split(",")] if net else None)
+    memory = not lstm if memory is None else memory
     cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
                       steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
                       **{k: v for k, v in overrides.items() if v is not None})

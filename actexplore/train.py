@@ -464,7 +464,7 @@ def train(
         episodes=state.get("episodes", 0),
         final_train_iou=state.get("mean_iou"),
         final_train_steps_to_90=state.get("mean_steps_to_90"),
-        final_window="mean over the last 20 training episodes (90 % IoU stop on)",
+        final_window=f"mean over the last 20 training episodes ({_stop_label(cfg.iou_stop)})",
         pretraining=state.get("bc"),
         status=status,
         resumed=resume,
@@ -477,6 +477,10 @@ def train(
     )
     write_card(card, out)
     return card
+
+
+def _stop_label(iou_stop: float | None) -> str:
+    return "no IoU stop" if iou_stop is None else f"{100 * iou_stop:.0f} % IoU stop on"
 
 
 def write_card(card: dict, out: Path) -> None:
@@ -514,7 +518,7 @@ def card_markdown(card: dict) -> str:
     ]
     cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "envs", "seed", "horizon", "iou_stop", "bc_steps", "bc_epochs"):
+                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "bc_steps", "bc_epochs"):
         if key not in cfg:
             continue
         lines.append(f"| {key} | {cfg[key]} |")

@@ -124,4 +124,13 @@ def test_cli_train_smoke(tmp_path):
     assert (out / "card.json").is_file()
     card = json.loads((out / "card.json").read_text())
     assert card["pretraining"]["bc_samples"] == 300 and card["config"]["learning_rate"] is None
+    assert card["config"]["memory"] and card["config"]["iou_stop"] == 0.97  # the winning recipe's defaults
     assert np.isfinite(json.loads((out / "card.json").read_text())["wall_s"])
+
+def test_cli_train_refuses_memory_with_lstm(tmp_path):
+    from typer.testing import CliRunner
+
+    from actexplore.cli import app
+
+    result = CliRunner().invoke(app, ["train", "--state", "depth", "--lstm", "--memory", "--out", str(tmp_path / "x")])
+    assert result.exit_code != 0 and "--memory and --lstm do not combine" in result.output

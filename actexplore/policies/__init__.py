@@ -1,6 +1,6 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
 model.zip. Suffixes: `<model>+visits` adds the visit penalty to a learned model (LearnedPolicy), and
-`<policy>+nav` wraps any policy in the ProbeNavigator; both: `bundled:amb-tts-bc+visits+nav`."""
+`<policy>+nav` wraps any policy in the ProbeNavigator; both: `bundled:amb-tts-mem+visits+nav`."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from actexplore.policies.heuristic import HeuristicPolicy
 from actexplore.policies.navigator import ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_POLICY = "bundled:amb-tts-bc"  # the best bundled policy in docs/learning.md
+DEFAULT_POLICY = "bundled:amb-tts-mem"  # the best bundled policy in docs/learning.md
 
 NAV_SUFFIX, VISITS_SUFFIX = "+nav", "+visits"
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
