@@ -45,8 +45,9 @@ def test_learned_rank_is_best_first_by_probability(spec):
     assert isinstance(policy, LearnedPolicy)
     env = ExplorationEnv("cube", iou_stop=None, horizon=30)
     obs, info = env.reset(seed=0)
-    probs = policy.probabilities(obs)
+    probs = policy.probabilities(obs, info)
     assert probs.shape == (13,) and abs(probs.sum() - 1) < 1e-5
+    policy.reset()  # a model with memory took this info already
     order = policy.rank(obs, info)
     assert list(np.argsort(-probs, kind="stable")) == order
     assert all(probs[a] >= probs[b] for a, b in zip(order, order[1:]))
@@ -108,7 +109,7 @@ def test_visit_penalty_discounts_moves_back_to_visited_poses():
     from actexplore.env.actions import apply_action
     from actexplore.policies import VISIT_PENALTY
 
-    policy = load_policy(f"{DEFAULT_POLICY}+visits", seed=0)
+    policy = load_policy("bundled:amb-tts-bc+visits", seed=0)  # a model without memory: its probabilities repeat
     assert isinstance(policy, LearnedPolicy) and policy.visit_penalty == VISIT_PENALTY
     env = ExplorationEnv("cube", iou_stop=None, horizon=30)
     obs, info = env.reset(seed=0)
