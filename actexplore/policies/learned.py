@@ -6,6 +6,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -53,7 +54,7 @@ class LearnedPolicy(Policy):
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
         self.visit_penalty, self.stay_inside = visit_penalty, stay_inside
-        self.memory = ExplorationMemory() if self.card.get("config", {}).get("memory") else None
+        self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
         self.reset()
 
     def reset(self) -> None:

@@ -1,7 +1,7 @@
 """Episode memory for explorers: a voxel map of the observed points, and the memory features a learned policy sees.
 
 `VoxelMap` is the global map the heuristic steers by. `ExplorationMemory` turns it, with pose visit
-counts, into MEMORY_FEATURES numbers per step (`features`), built from the env's `info` stream only
+counts, into MEMORY_FEATURES numbers per step (`update(info)` returns them), built from the env's `info` stream only
 (pose, new_points, action, step sizes), so the same memory runs in training, evaluation and on a robot:
 
 - 12 novelty values: for each move, the share of the gel's footprint that lies away from every observed
@@ -107,7 +107,7 @@ class VoxelMap:
 
 
 class ExplorationMemory:
-    """One episode's memory, fed with every `info` of the env (reset and steps); `features()` is the (43,) vector."""
+    """One episode's memory, fed with every `info` of the env (the reset's, then each step's) by `update`."""
 
     def __init__(self):
         self.reset()
@@ -118,7 +118,6 @@ class ExplorationMemory:
         self.added: deque[bool] = deque(maxlen=STALL_SCALE)
         self.since_new = 0
         self.steps = 0
-        self._features = np.zeros(MEMORY_FEATURES, np.float32)
 
     def update(self, info: dict) -> np.ndarray:
         """Take one `info` (the reset's or a step's) and return the (43,) float32 features at its pose."""
@@ -133,8 +132,7 @@ class ExplorationMemory:
         self.visits[pose_key(pose)] += 1
         if self.steps % FRONTIER_EVERY == 0 or not len(self.map.frontier):
             self.map.update_frontier()
-        self._features = self._compute(pose, info)
-        return self._features
+        return self._compute(pose, info)
 
     def _compute(self, pose: np.ndarray, info: dict) -> np.ndarray:
         t_step = info.get("translation_step", PRESETS["paper"].translation_step)
