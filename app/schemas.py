@@ -105,6 +105,9 @@ class TrainingCreate(Strict):
         "imitation steps: first run the heuristic on the objects for this many steps and fit the policy to it "
         "(phase 'imitation'), then `steps` of PPO. Default 0: pure PPO, no imitation. At most 100,000 "
         "(the demonstrations are kept in memory, ~3 KB a step; the CLI's recipe uses 50,000)"))
+    memory: bool = Field(False, description=(
+        "add the episode-memory features (novelty and visits of each move, last action, nearest frontier, stall; "
+        "docs/learning.md) to the state, as the CLI's recipe and the default bundled model do. Default false: the paper's state"))
 
 
 class TrainingOut(BaseModel):

@@ -203,7 +203,7 @@ async function startTraining(ev) {
   ev.preventDefault();
   $("#train-error").textContent = "";
   const objects = [...$("#t-objects").selectedOptions].map(o => o.value);
-  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, bc_steps: +$("#t-bc").value || 0, objects };
+  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, bc_steps: +$("#t-bc").value || 0, memory: $("#t-memory").checked, objects };
   try { await api("/api/training-jobs", { method: "POST", body: JSON.stringify(body) }); refreshJobs(); }
   catch (e) { $("#train-error").textContent = e.message; }
 }

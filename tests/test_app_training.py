@@ -66,8 +66,8 @@ def test_cancel_training(server):
     assert id in {j["id"] for j in server.client.get("/api/training-jobs").json()}
 
 
-def test_training_job_with_imitation_yields_a_usable_model(server):
-    body = {"steps": 1024, "bc_steps": 600, "objects": ["sphere"], "horizon": 256, "envs": 1}
+def test_training_job_with_imitation_and_memory_yields_a_usable_model(server):
+    body = {"steps": 1024, "bc_steps": 600, "memory": True, "objects": ["sphere"], "horizon": 256, "envs": 1}
     r = server.client.post("/api/training-jobs", json=body)
     assert r.status_code == 201, r.text
     id = r.json()["id"]
@@ -77,7 +77,7 @@ def test_training_job_with_imitation_yields_a_usable_model(server):
     assert final["phase"] == "ppo" and final["phase_step"] >= 1024
     out = server.data_dir / "training" / id
     card = json.loads((out / "card.json").read_text())
-    assert card["pretraining"]["bc_samples"] == 600 and card["config"]["bc_steps"] == 600
+    assert card["pretraining"]["bc_samples"] == 600 and card["config"]["bc_steps"] == 600 and card["config"]["memory"]
     log = (out / "log.txt").read_text()
     assert "imitation: demonstration step 600/600" in log and log.index("imitation:") < log.index("ppo:")
     s = server.wait_session(server.create_session(object="sphere", policy=final["model_id"], steps=200)["id"])
