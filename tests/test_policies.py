@@ -132,6 +132,18 @@ def test_learned_policy_never_moves_out_of_the_workspace():
     tight = dict(info, workspace=np.stack([origin - 0.001, origin + 0.001]))  # every translation leaves it
     assert set(policy.rank(obs, tight)[-6:]) == set(range(6))
     assert all(policy.act(obs, tight) >= 6 for _ in range(30))
-    free = LearnedPolicy(policy.path, seed=0, stay_inside=False)
+    free = LearnedPolicy(policy.path, seed=0, feasible_only=False)
     assert set(free.rank(obs, tight)[-6:]) != set(range(6))  # the model alone prefers some translations
+    env.close()
+
+
+def test_learned_policy_does_not_repeat_a_refused_move_from_the_same_pose():
+    policy = load_policy(DEFAULT_POLICY, seed=0)
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    best = policy.rank(obs, info)[0]
+    refused = dict(info, refused=True, action=best)  # the world refused it: the sensor stayed where it was
+    assert policy.rank(obs, refused)[-1] == best
+    assert all(policy.act(obs, dict(info, refused=False, action=None)) != best for _ in range(20))
     env.close()

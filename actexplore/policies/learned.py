@@ -31,16 +31,17 @@ class LearnedPolicy(Policy):
     exp(-c * visits), visits being how often this episode's sensor has been at the pose that move
     leads to (the heuristic's pose key: the gel centre on a 4 mm grid and the gel's direction).
 
-    `stay_inside` (on by default) gives no probability to a move that would take the sensor out of the
-    workspace (`info["workspace"]`), which ends an episode: the rule METHOD.md gives the real robot (a
-    move outside the workspace is not executed; the next-best action is taken instead).
+    `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
+    workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
+    from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
+    METHOD.md gives the real robot (an infeasible move is not executed; the next-best action is taken).
 
     A model trained with `--memory` sees the ExplorationMemory features too; the policy keeps that
     memory from the `info` of each step, so call `rank` or `act` once per step with it.
     """
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
-                 visit_penalty: float = 0.0, stay_inside: bool = True):
+                 visit_penalty: float = 0.0, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -53,7 +54,7 @@ class LearnedPolicy(Policy):
         self.card = json.loads(card.read_text()) if card.is_file() else {}
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
-        self.visit_penalty, self.stay_inside = visit_penalty, stay_inside
+        self.visit_penalty, self.feasible_only = visit_penalty, feasible_only
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
         self.reset()
 
@@ -61,6 +62,7 @@ class LearnedPolicy(Policy):
         self._lstm_states = None
         self._episode_start = np.ones((1,), dtype=bool)
         self.visits: dict[tuple, int] = defaultdict(int)
+        self.refused: set[tuple] = set()  # (pose key, action) pairs the world refused
         self.last_contact_pose: np.ndarray | None = None
         if self.memory is not None:
             self.memory.reset()
@@ -109,25 +111,30 @@ class LearnedPolicy(Policy):
         return dist.distribution.probs[0].numpy().astype(np.float64)
 
     def _weighted(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        """(13,) the model's probabilities, without the moves out of the workspace (`stay_inside`) and
-        times the visit penalty when it is on (see the class doc)."""
+        """(13,) the model's probabilities, without the infeasible moves (`feasible_only`) and times the
+        visit penalty when it is on (see the class doc)."""
         probs = self.probabilities(obs, info)
-        if "pose" not in info or (self.visit_penalty <= 0 and not self.stay_inside):
+        if "pose" not in info or (self.visit_penalty <= 0 and not self.feasible_only):
             return probs
         pose = np.asarray(info["pose"])
+        key = pose_key(pose)
         if info.get("touching"):
             self.last_contact_pose = pose
         t_step = info.get("translation_step", PAPER_STEPS.translation_step)
         r_step = info.get("rotation_step", PAPER_STEPS.rotation_step)
         nexts = [apply_action(pose, a, t_step, r_step) for a in range(TOUCH_RECOVERY)]
         nexts.append(pose if self.last_contact_pose is None else self.last_contact_pose)
-        if self.stay_inside and "workspace" in info:
-            low, high = np.asarray(info["workspace"])
-            inside = np.array([np.all(n[:3, 3] >= low) and np.all(n[:3, 3] <= high) for n in nexts])
-            if inside.any():
-                probs = np.where(inside, probs + 1e-12, 0.0)
+        if self.feasible_only:
+            if info.get("refused") and info.get("action") is not None:
+                self.refused.add((key, int(info["action"])))
+            feasible = np.array([(key, a) not in self.refused for a in range(N_ACTIONS)])
+            if "workspace" in info:
+                low, high = np.asarray(info["workspace"])
+                feasible &= [bool(np.all(n[:3, 3] >= low) and np.all(n[:3, 3] <= high)) for n in nexts]
+            if feasible.any():
+                probs = np.where(feasible, probs + 1e-12, 0.0)
         if self.visit_penalty > 0:
-            self.visits[pose_key(pose)] += 1
+            self.visits[key] += 1
             visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])
             probs = probs * np.exp(-self.visit_penalty * visits)
         return probs
