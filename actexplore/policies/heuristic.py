@@ -26,9 +26,8 @@ from collections import defaultdict
 import numpy as np
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY
-from actexplore.env.config import PRESETS
-from actexplore.policies.base import Policy
-from actexplore.policies.memory import VoxelMap, pose_key
+from actexplore.policies.base import Policy, step_sizes
+from actexplore.policies.memory import FRONTIER_EVERY, LOOKAHEAD, VoxelMap, pose_key
 from actexplore.sim.sensor import COLS, GEL_CENTRE
 
 FORWARD, BACK = 0, 1
@@ -62,7 +61,7 @@ class HeuristicPolicy(Policy):
         self.last_action: int | None = None
         self.last_pose: np.ndarray | None = None
         self.steps = 0
-        self.step_size = PRESETS["paper"].translation_step  # m, T_s; each step's info says the env's own
+        self.step_size = step_sizes({})[0]  # m, T_s; each step's info says the env's own
         self.contact_key: tuple | None = None
         self.contact_action: int | None = None
 
@@ -73,7 +72,7 @@ class HeuristicPolicy(Policy):
         foot = _FOOTPRINT @ pose[:3, :3].T + pose[:3, 3]
         shifted = (foot[None] + (np.arange(1, 4) * self.step_size)[:, None, None] * direction).reshape(-1, 3)
         unseen = ~self.map.seen_many(shifted).reshape(3, -1)
-        return float(np.array([0.5, 0.3, 0.2]) @ unseen.mean(axis=1))
+        return float(LOOKAHEAD @ unseen.mean(axis=1))
 
     @staticmethod
     def _direction(pose: np.ndarray, slide: int) -> np.ndarray:
@@ -136,7 +135,7 @@ class HeuristicPolicy(Policy):
         if looping and self.visits[key] > 6 and self.rng.random() < 0.5:
             return int(self.rng.choice((6, 7, 8, 9, 10, 11)))
         if max(scores.values()) < 0.1:
-            if self.steps % 25 == 0 or not len(self.map.frontier):
+            if self.steps % FRONTIER_EVERY == 0 or not len(self.map.frontier):
                 self.map.update_frontier()
             gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
             target = self.map.nearest_frontier(gel)
@@ -153,7 +152,7 @@ class HeuristicPolicy(Policy):
 
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         self.steps += 1
-        self.step_size = float(info.get("translation_step", self.step_size))
+        self.step_size = step_sizes(info)[0]
         self.map.add(info.get("new_points"))
         best = self._choose(info, obs)
         pose = np.asarray(info["pose"])

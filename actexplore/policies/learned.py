@@ -11,13 +11,10 @@ import numpy as np
 import torch
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
-from actexplore.env.config import PRESETS
 from actexplore.env.state import tta_weights
-from actexplore.policies.base import Policy
+from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.memory import ExplorationMemory, pose_key
 from actexplore.sim.sensor import COLS
-
-PAPER_STEPS = PRESETS["paper"]  # T_s and R_s of the moves, where `info` does not give the env's own
 
 
 class LearnedPolicy(Policy):
@@ -120,9 +117,7 @@ class LearnedPolicy(Policy):
         key = pose_key(pose)
         if info.get("touching"):
             self.last_contact_pose = pose
-        t_step = info.get("translation_step", PAPER_STEPS.translation_step)
-        r_step = info.get("rotation_step", PAPER_STEPS.rotation_step)
-        nexts = [apply_action(pose, a, t_step, r_step) for a in range(TOUCH_RECOVERY)]
+        nexts = [apply_action(pose, a, *step_sizes(info)) for a in range(TOUCH_RECOVERY)]
         nexts.append(pose if self.last_contact_pose is None else self.last_contact_pose)
         if self.feasible_only:
             if info.get("refused") and info.get("action") is not None:

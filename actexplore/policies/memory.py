@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
-from actexplore.env.config import PRESETS
+from actexplore.policies.base import step_sizes
 from actexplore.sim.sensor import GEL_CENTRE
 
 VOXEL = 0.0025  # m, map voxels
@@ -135,10 +135,9 @@ class ExplorationMemory:
         return self._compute(pose, info)
 
     def _compute(self, pose: np.ndarray, info: dict) -> np.ndarray:
-        t_step = info.get("translation_step", PRESETS["paper"].translation_step)
-        r_step = info.get("rotation_step", PRESETS["paper"].rotation_step)
-        nexts = [apply_action(pose, a, t_step, r_step) for a in range(TOUCH_RECOVERY)]
+        t_step, r_step = step_sizes(info)
         ahead = [[apply_action(pose, a, n * t_step, n * r_step) for n in range(1, len(LOOKAHEAD) + 1)] for a in range(TOUCH_RECOVERY)]
+        nexts = [poses[0] for poses in ahead]
         foot = np.stack([[FOOTPRINT @ p[:3, :3].T + p[:3, 3] for p in poses] for poses in ahead])  # (12, 3, 12, 3)
         unseen = ~self.map.seen_many(foot.reshape(-1, 3)).reshape(foot.shape[:3])
         novelty = unseen.mean(axis=2) @ LOOKAHEAD

@@ -32,9 +32,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from actexplore.env.actions import FORWARD, apply_action
-from actexplore.env.config import PRESETS
 from actexplore.env.env import object_box
-from actexplore.policies.base import Policy
+from actexplore.policies.base import Policy, step_sizes
 from actexplore.sim.sensor import GEL_CENTRE, HOUSING
 
 PATH_SAMPLE = 0.004  # m between the sample positions of a clearance check
@@ -82,7 +81,7 @@ class ProbeNavigator(Policy):
     def reset(self) -> None:
         self.explorer.reset()
         # the moves' T_s (m) and R_s (rad): the paper's until an info gives the env's own
-        self.step, self.turn_step = PRESETS["paper"].translation_step, PRESETS["paper"].rotation_step
+        self.step, self.turn_step = step_sizes({})
         self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.tried: list[np.ndarray] = []
@@ -92,8 +91,7 @@ class ProbeNavigator(Policy):
         self.flights = 0
 
     def _ingest(self, info: dict) -> None:
-        self.step = float(info.get("translation_step", self.step))
-        self.turn_step = float(info.get("rotation_step", self.turn_step))
+        self.step, self.turn_step = step_sizes(info)
         points = info.get("new_points")
         count = 0 if points is None else len(points)
         self.recent.append(count)
