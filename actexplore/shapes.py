@@ -1,8 +1,9 @@
 """Procedural shapes beyond the paper's sphere and cube, as placed ObjectSpecs.
 
 Every shape is a closed trimesh in metres with its bounding-box centre at (0, 0, 0.10) m,
-like the catalog's objects. `SHAPES` are for training: primitives, a torus and six seeded random
-superquadrics (90-450 cm^2). `VALIDATION_SHAPES` are never trained on: they are where choices
+like the catalog's objects. `SHAPES` are for training: primitives, a torus, six seeded random
+superquadrics (90-450 cm^2) and eight seeded random composites, a trunk with one or two limbs
+(370-600 cm^2, non-convex). `VALIDATION_SHAPES` are never trained on: they are where choices
 about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
 evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2); four of them are non-convex.
 """
@@ -72,6 +73,40 @@ def _superquadric(index: int) -> trimesh.Trimesh:
     return _superellipsoid(*superquadric_parameters(index))
 
 
+def _part(rng: np.random.Generator, kind: str, thick: tuple[float, float], length: tuple[float, float]) -> tuple[trimesh.Trimesh, float, float]:
+    """A box, cylinder or capsule along z: the mesh, its half-width across and its half-length along z (m)."""
+    width, half = rng.uniform(*thick), rng.uniform(*length) / 2
+    if kind == "box":
+        return trimesh.creation.box(extents=(2 * width, 2 * rng.uniform(thick[0], width), 2 * half)), width, half
+    if kind == "cylinder":
+        return trimesh.creation.cylinder(radius=width, height=2 * half, sections=48), width, half
+    return trimesh.creation.capsule(height=max(2 * (half - width), 0.001), radius=width, count=(24, 24)), width, half
+
+
+def composite_parts(index: int) -> list[trimesh.Trimesh]:
+    """The parts of training composite `index` (meshes, m): a box, cylinder or capsule trunk 5-12 cm long
+    and one or two limbs 2-5 cm thick and 5-12 cm long, each starting 1.5 cm inside the trunk's bounding
+    cylinder along a random direction: non-convex shapes with inner corners and waists."""
+    rng = np.random.default_rng(2000 + index)
+    trunk, trunk_width, trunk_half = _part(rng, str(rng.choice(["box", "cylinder", "capsule"])), (0.025, 0.05), (0.05, 0.12))
+    parts = [trunk]
+    for _ in range(int(rng.integers(1, 3))):
+        limb, _, limb_half = _part(rng, str(rng.choice(["box", "cylinder", "capsule"])), (0.01, 0.025), (0.05, 0.12))
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        # the trunk's reach along `direction` (its bounding cylinder's support), less the 1.5 cm the limb sinks in
+        reach = trunk_width * np.linalg.norm(direction[:2]) + trunk_half * abs(direction[2]) - 0.015
+        turn = trimesh.geometry.align_vectors([0, 0, 1], direction)
+        turn[:3, 3] = direction * (reach + limb_half)
+        limb.apply_transform(turn)
+        parts.append(limb)
+    return parts
+
+
+def _composite(index: int) -> trimesh.Trimesh:
+    return trimesh.boolean.union(composite_parts(index), engine="manifold")
+
+
 SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "cylinder": lambda: trimesh.creation.cylinder(radius=0.035, height=0.10, sections=64),
     "capsule": lambda: trimesh.creation.capsule(height=0.06, radius=0.02, count=(32, 32)),
@@ -79,6 +114,7 @@ SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "plate": lambda: trimesh.creation.box(extents=(0.08, 0.015, 0.06)),
     "torus": _torus,
     **{f"superquadric-{i}": partial(_superquadric, i) for i in range(6)},
+    **{f"composite-{i}": partial(_composite, i) for i in range(8)},
 }
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.objects import OBJECT_CENTRE
-from actexplore.shapes import ALL_SHAPES, SHAPES, VALIDATION_SHAPES, resolve_objects, shape, superquadric_parameters
+from actexplore.shapes import ALL_SHAPES, SHAPES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape, superquadric_parameters
 
 
 @pytest.mark.parametrize("name", sorted(ALL_SHAPES))
@@ -27,6 +27,14 @@ def test_superquadrics_follow_their_parameters():
         # volume share of the bounding box: a boxy one (e < 1) fills more of it than an ellipsoid (pi/6), a pinched one less
         share = mesh.volume / np.prod(extents)
         assert (share > np.pi / 6) == (exponent < 1), (i, exponent, share)
+
+
+def test_composites_are_one_body_joining_their_parts():
+    for i in range(8):
+        parts, mesh = composite_parts(i), shape(f"composite-{i}").mesh
+        assert len(mesh.split(only_watertight=False)) == 1 and max(mesh.extents) <= 0.21
+        # the union hides the parts' overlaps: less area than the parts', more volume than the trunk's
+        assert mesh.area < sum(p.area for p in parts) and mesh.volume > parts[0].volume
 
 
 def test_validation_shapes_are_held_out_from_training():
