@@ -23,6 +23,25 @@ def test_voxel_map_marks_observed_points_and_their_neighbours():
     np.testing.assert_allclose(vmap.nearest_frontier(np.zeros(3)), [0.00125, 0.00125, 0.10125], atol=1e-9)
 
 
+def test_frontier_is_the_rim_of_the_observed_surface():
+    rng = np.random.default_rng(0)
+    ball = rng.normal(size=(100000, 3))
+    ball = 0.04 * ball / np.linalg.norm(ball, axis=1, keepdims=True) + [0.0, 0.0, 0.1]  # a 4 cm sphere's surface
+    closed, cut = VoxelMap(), VoxelMap()
+    closed.add(ball)
+    assert len(closed.update_frontier()) == 0  # all observed: no rim anywhere, whatever the curvature
+    cut.add(ball[ball[:, 0] < 0.02])
+    rim = cut.update_frontier()
+    assert len(rim) > 20 and np.all(rim[:, 0] > 0.015)  # only along the cut, at x = 0.02
+    box = VoxelMap()  # two faces of a box meeting at a convex edge along z at x = y = 0.03
+    u, z = (g.ravel() for g in np.meshgrid(np.linspace(-0.03, 0.03, 120), np.linspace(0.07, 0.13, 120)))
+    box.add(np.column_stack([np.full(u.size, 0.03), u, z]))
+    box.add(np.column_stack([u, np.full(u.size, 0.03), z]))
+    edge = box.update_frontier()
+    on_edge = np.all(np.abs(edge[:, :2] - 0.03) < 0.003, axis=1) & (np.abs(edge[:, 2] - 0.1) < 0.02)
+    assert len(edge) > 20 and not on_edge.any()  # the faces' outer rims are frontier, the edge between them is not
+
+
 def test_features_before_and_after_touching():
     env = ExplorationEnv("cube", iou_stop=None, horizon=50)
     obs, info = env.reset(seed=0)

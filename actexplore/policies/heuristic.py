@@ -11,7 +11,7 @@ It keeps a heading (one of the four slides in the gel plane: +-y, +-z) and, each
   map of observed points (2.5 mm voxels) at the gel's footprint 1 to 3 steps ahead. When it
   is observed, it picks the heading whose footprint is least observed, with visit counts on
   the gel's pose to break loops, and, when everything near is observed, the heading towards
-  the nearest frontier (an observed voxel with few observed neighbours).
+  the nearest frontier (an observed voxel on the rim of the observed surface).
 
 Signs were calibrated in the simulator: a contact on the gel's -y side (columns left of the
 centre) is followed by -rz, a contact low on the gel (rows below the centre) by +ry.

@@ -9,8 +9,8 @@ counts, into MEMORY_FEATURES numbers per step (`update(info)` returns them), bui
   (weights 0.5, 0.3, 0.2, as the heuristic looks ahead);
 - 12 visit values: how often this episode's sensor was at that pose (pose key), divided by VISIT_SCALE, at most 1;
 - 13 values: the last action, one-hot (zeros before the first step);
-- 4 values: the direction to the nearest frontier voxel in the sensor frame (unit) and its distance / 0.1 m
-  (at most 1; all zeros while there is no frontier);
+- 4 values: the direction to the nearest frontier voxel (on the rim of the observed surface) in the sensor
+  frame (unit) and its distance / 0.1 m (at most 1; all zeros while there is no frontier);
 - 2 values: steps since a step last added points, / STALL_SCALE (at most 1), and the share of the last
   STALL_SCALE steps that added points.
 """
@@ -18,6 +18,7 @@ counts, into MEMORY_FEATURES numbers per step (`update(info)` returns them), bui
 from __future__ import annotations
 
 from collections import defaultdict, deque
+from itertools import product
 
 import gymnasium as gym
 import numpy as np
@@ -32,6 +33,12 @@ GRID_CELLS = 200  # per axis: 0.5 m
 GRID_ORIGIN = np.array([-0.25, -0.25, -0.15])
 FRONTIER_EVERY = 25  # steps between frontier updates
 _NEIGHBOURS = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
+STENCIL_RADIUS = 3  # voxels: the neighbourhood a frontier voxel is judged on
+RIM_SHIFT = 1.0  # voxels: the centroid shift along the surface that marks a rim (a half disc's is 1.27)
+_STENCIL = np.array([o for o in product(range(-STENCIL_RADIUS, STENCIL_RADIUS + 1), repeat=3)
+                     if 0 < np.linalg.norm(o) <= STENCIL_RADIUS], dtype=float)  # (S, 3) offsets, voxels
+_STENCIL_OUTER = np.einsum("si,sj->sij", _STENCIL, _STENCIL).reshape(len(_STENCIL), 9)
+_STENCIL_FLAT = _STENCIL.astype(np.int64) @ np.array([GRID_CELLS * GRID_CELLS, GRID_CELLS, 1])  # (S,) offsets in the raveled grid
 # the gel's footprint, sensor frame: a 3 x 4 grid over the 20 x 30 mm gel, 1 mm in front of it
 FOOTPRINT = GEL_CENTRE + np.array([[0.001, y, z] for y in (-0.007, 0.0, 0.007) for z in (-0.011, -0.004, 0.004, 0.011)])
 LOOKAHEAD = np.array([0.5, 0.3, 0.2])  # weights of the footprint's novelty 1, 2 and 3 moves ahead
@@ -47,7 +54,8 @@ def pose_key(pose: np.ndarray) -> tuple:
 
 
 class VoxelMap:
-    """Observed points on a dense 2.5 mm grid (0.5 m a side), with a one-voxel dilation and frontier voxels."""
+    """Observed points on a dense 2.5 mm grid (0.5 m a side), with a one-voxel dilation and frontier voxels
+    (the rim of the observed surface)."""
 
     def __init__(self):
         self.occupied = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # voxels holding observed points
@@ -84,18 +92,30 @@ class VoxelMap:
         return out
 
     def update_frontier(self) -> np.ndarray:
-        """(F, 3) world centres of frontier voxels: observed voxels with few observed neighbours (sampled)."""
+        """(F, 3) world centres of frontier voxels: observed voxels on the rim of the observed surface (sampled).
+
+        Within STENCIL_RADIUS voxels of a voxel on the inside of an observed patch, the observed voxels
+        lie all around it; on the patch's rim they lie to one side, so their centroid, projected onto the
+        surface (normal: their least-spread direction), moves off it by about 0.42 x the radius. Voxels whose
+        centroid moves more than RIM_SHIFT voxels, and voxels with under 4 observed neighbours, are frontier.
+        A convex edge's centroid moves along the normal, so edges are not rims.
+        """
         if not self.any_observed:
             self.frontier = np.empty((0, 3))
             return self.frontier
-        keys = np.column_stack(np.unravel_index(np.flatnonzero(self.occupied), self.occupied.shape))  # np.argwhere, 20x faster
-        keys = keys[:: max(1, len(keys) // 3000)]
-        keys = keys[np.all((keys >= 2) & (keys < GRID_CELLS - 3), axis=1)]
-        counts = np.zeros(len(keys), dtype=int)
-        for n in _NEIGHBOURS:
-            near = keys + 2 * n
-            counts += self.occupied[near[:, 0], near[:, 1], near[:, 2]]
-        self.frontier = (keys[counts <= 10] + 0.5) * VOXEL + GRID_ORIGIN
+        flat = np.flatnonzero(self.occupied)
+        flat = flat[:: max(1, len(flat) // 3000)]
+        keys = np.column_stack(np.unravel_index(flat, self.occupied.shape))  # np.argwhere, 20x faster
+        inside = np.all((keys >= STENCIL_RADIUS) & (keys < GRID_CELLS - STENCIL_RADIUS), axis=1)
+        keys, flat = keys[inside], flat[inside]
+        hit = self.occupied.ravel()[flat[:, None] + _STENCIL_FLAT].astype(float)  # (K, S), 10x faster than 3-d indexing
+        count = hit.sum(axis=1)
+        mean = hit @ _STENCIL / np.maximum(count, 1)[:, None]  # (K, 3) centroid offset, voxels
+        spread = (hit @ _STENCIL_OUTER).reshape(-1, 3, 3) / np.maximum(count, 1)[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        normal = np.linalg.eigh(spread)[1][:, :, 0]  # eigenvector of the smallest eigenvalue
+        along = mean - np.einsum("ij,ij->i", mean, normal)[:, None] * normal
+        rim = (np.linalg.norm(along, axis=1) > RIM_SHIFT) | (count < 4)
+        self.frontier = (keys[rim] + 0.5) * VOXEL + GRID_ORIGIN
         return self.frontier
 
     def nearest_frontier(self, point: np.ndarray) -> np.ndarray | None:
