@@ -110,8 +110,9 @@ class VoxelMap:
         keys, flat = keys[inside], flat[inside]
         hit = self.occupied.ravel()[flat[:, None] + _STENCIL_FLAT].astype(float)  # (K, S), 10x faster than 3-d indexing
         count = hit.sum(axis=1)
-        mean = hit @ _STENCIL / np.maximum(count, 1)[:, None]  # (K, 3) centroid offset, voxels
-        spread = (hit @ _STENCIL_OUTER).reshape(-1, 3, 3) / np.maximum(count, 1)[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        weight = 1.0 / np.maximum(count, 1)
+        mean = (hit @ _STENCIL) * weight[:, None]  # (K, 3) centroid offset, voxels
+        spread = (hit @ _STENCIL_OUTER).reshape(-1, 3, 3) * weight[:, None, None] - mean[:, :, None] * mean[:, None, :]
         normal = np.linalg.eigh(spread)[1][:, :, 0]  # eigenvector of the smallest eigenvalue
         along = mean - np.einsum("ij,ij->i", mean, normal)[:, None] * normal
         rim = (np.linalg.norm(along, axis=1) > RIM_SHIFT) | (count < 4)
