@@ -72,3 +72,23 @@ def test_probe_lines_cross_a_box_thinner_than_the_probe_depth():
     entries, directions, lengths, _ = ProbeNavigator(PressOnly()).probe_lines(box, cKDTree([[1.0, 1.0, 1.0]]))
     along_z = np.isclose(np.abs(directions[:, 2]), 1)
     assert along_z.any() and np.allclose(lengths[along_z], 0.005)
+
+
+def test_rim_lines_land_just_past_the_rim_of_the_observed_surface():
+    """On a sphere observed up to a cut at x = 2 cm, rim lines press inwards onto the sphere just past the cut."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    centre = np.array([0.0, 0.0, 0.1])
+    radial = rng.normal(size=(100000, 3))
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    ball = centre + 0.04 * radial
+    seen = ball[:, 0] < 0.02
+    navigator = ProbeNavigator(PressOnly())
+    navigator.map.add(ball[seen])
+    entries, directions, lengths, starts = navigator.rim_lines(cKDTree(ball[seen]), radial[seen])
+    assert len(entries) > 20 and np.allclose(lengths, 0.01)
+    assert np.all(entries[:, 0] > 0.02)  # past the cut, on the side nobody touched
+    inward = -(entries - centre) / np.linalg.norm(entries - centre, axis=1, keepdims=True)
+    assert np.all(np.einsum("ij,ij->i", directions, inward) > 0.9)  # along the surface normal, into the sphere
+    assert np.all(np.linalg.norm(starts - centre, axis=1) > 0.055)  # starting clear of the surface

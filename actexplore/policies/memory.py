@@ -62,6 +62,10 @@ class VoxelMap:
         self.seen = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # ... dilated by one voxel
         self.any_observed = False
         self.frontier: np.ndarray = np.empty((0, 3))
+        # per frontier voxel: the surface normal there (unit, either sign) and the unit direction along the
+        # surface away from the observed patch (zeros for a voxel with no neighbours to judge by)
+        self.frontier_normals: np.ndarray = np.empty((0, 3))
+        self.frontier_outward: np.ndarray = np.empty((0, 3))
 
     def _index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) voxel indices of world points and the mask of those inside the grid."""
@@ -98,10 +102,11 @@ class VoxelMap:
         lie all around it; on the patch's rim they lie to one side, so their centroid, projected onto the
         surface (normal: their least-spread direction), moves off it by about 0.42 x the radius. Voxels whose
         centroid moves more than RIM_SHIFT voxels, and voxels with under 4 observed neighbours, are frontier.
-        A convex edge's centroid moves along the normal, so edges are not rims.
+        A convex edge's centroid moves along the normal, so edges are not rims. Also sets
+        `frontier_normals` and `frontier_outward` (F, 3).
         """
         if not self.any_observed:
-            self.frontier = np.empty((0, 3))
+            self.frontier = self.frontier_normals = self.frontier_outward = np.empty((0, 3))
             return self.frontier
         flat = np.flatnonzero(self.occupied)
         flat = flat[:: max(1, len(flat) // 3000)]
@@ -115,8 +120,11 @@ class VoxelMap:
         spread = (hit @ _STENCIL_OUTER).reshape(-1, 3, 3) * weight[:, None, None] - mean[:, :, None] * mean[:, None, :]
         normal = np.linalg.eigh(spread)[1][:, :, 0]  # eigenvector of the smallest eigenvalue
         along = mean - np.einsum("ij,ij->i", mean, normal)[:, None] * normal
-        rim = (np.linalg.norm(along, axis=1) > RIM_SHIFT) | (count < 4)
+        shift = np.linalg.norm(along, axis=1)
+        rim = (shift > RIM_SHIFT) | (count < 4)
         self.frontier = (keys[rim] + 0.5) * VOXEL + GRID_ORIGIN
+        self.frontier_normals = normal[rim]
+        self.frontier_outward = -along[rim] / np.maximum(shift[rim], 1e-9)[:, None]
         return self.frontier
 
     def nearest_frontier(self, point: np.ndarray) -> np.ndarray | None:

@@ -4,15 +4,20 @@
 every move while it keeps finding surface. When fewer than `stall_points` new points (2 mm voxels)
 arrived over the last `stall_steps` steps, the navigator takes over for one flight:
 
-1. probe line: of straight lines into the object's box (26 directions, on a 12 mm grid of offsets),
-   those whose first 20 mm inside the box (all, if shorter) pass no observed point within 10 mm: what they meet is
-   new surface, or space. It takes the untried one whose start is nearest the gel;
+1. probe line: the untried line whose start is nearest the gel, of two kinds:
+   - rim lines: at each frontier voxel (the rim of the observed surface, `VoxelMap.update_frontier`), a
+     line along the surface normal onto the point RIM_OFFSET beyond the rim, from RIM_STANDOFF out: the gel
+     lands half on the observed patch and half on what continues it;
+   - box lines: straight lines into the object's box (26 directions, on a 12 mm grid of offsets) whose
+     first 20 mm inside the box (all, if shorter) pass no observed point within 10 mm: what they meet is
+     new surface, or space;
 2. lift: back off along the gel normal until contact is lost;
-3. travel: move the gel centre to the line's start, 25 mm outside the object's box, along a path
-   that keeps the sensor clear of the observed points (straight, else through the corners, edge
-   and face centres of that grown box);
+3. travel: move the gel centre to the line's start (a box line's is 25 mm outside the object's box),
+   along a path that keeps the sensor clear of the observed points (straight, else through the
+   corners, edge and face centres of that grown box);
 4. turn: turn the gel to face along the line; travel back to its start;
-5. press: step forward along the line until the gel touches, or it has crossed the box, and hand back.
+5. press: step forward along the line until the gel touches, or it has crossed the box (a rim line:
+   gone RIM_DEPTH past the rim), and hand back.
    A press the world refuses (the housing met a surface tilted away from the gel first) is
    retried with the gel tilted 15 degrees each way about its y and z axes.
 
@@ -34,6 +39,7 @@ from scipy.spatial import cKDTree
 from actexplore.env.actions import FORWARD, apply_action
 from actexplore.env.env import object_box
 from actexplore.policies.base import Policy, step_sizes
+from actexplore.policies.memory import VoxelMap
 from actexplore.sim.sensor import GEL_CENTRE, HOUSING
 
 PATH_SAMPLE = 0.004  # m between the sample positions of a clearance check
@@ -43,6 +49,9 @@ PROBE_TUBE = 0.010  # m: a probe line's first PROBE_DEPTH inside the box (all of
 PROBE_DEPTH = 0.020  # m
 SHELL = 0.025  # m: flights run on the object's box grown by this (the sensor stays in the workspace)
 CLEARANCE = 0.006  # m between the sensor's sample points and observed points on a path
+RIM_OFFSET = 0.004  # m beyond a rim voxel, along the surface, where a rim line meets the surface
+RIM_STANDOFF = 0.020  # m out along the surface normal where a rim line starts
+RIM_DEPTH = 0.010  # m a rim line's press goes on past the rim's surface
 TRIED_RADIUS = 0.015  # m: lines entering the box this close to a tried line's entry are not tried again
 PLANS_PER_FLIGHT = 8  # nearest untried lines a flight tries to find a path to
 ESCAPE = 0.012  # m: a path's first stretch, where the sensor leaves the surface, is not checked
@@ -83,6 +92,8 @@ class ProbeNavigator(Policy):
         # the moves' T_s (m) and R_s (rad): the paper's until an info gives the env's own
         self.step, self.turn_step = step_sizes({})
         self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
+        self.outward: list[np.ndarray] = []  # (3,) per batch: the surface's outward normal there (-gel normal)
+        self.map = VoxelMap()
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.tried: list[np.ndarray] = []
         # remaining flight phases: ("lift",), ("travel", [gel points]), ("turn", d), ("press", steps), ("feel", [actions])
@@ -97,6 +108,8 @@ class ProbeNavigator(Policy):
         self.recent.append(count)
         if count:
             self.observed.append(np.asarray(points, dtype=float))
+            self.outward.append(-np.asarray(info["pose"])[:3, 0])
+            self.map.add(points)
 
     # -- flight planning -------------------------------------------------------------------
 
@@ -130,14 +143,28 @@ class ProbeNavigator(Policy):
             return np.empty((0, 3)), np.empty((0, 3)), np.empty(0), np.empty((0, 3))
         return tuple(np.concatenate(parts) for parts in zip(*found))
 
+    def rim_lines(self, observed: cKDTree, outward: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Lines onto the rim of the observed surface (module doc), as `probe_lines` gives them; `outward`
+        (M, 3) is the outward normal at each of the tree's points, which orients each rim's normal."""
+        rims = self.map.update_frontier()
+        along = self.map.frontier_outward
+        keep = np.linalg.norm(along, axis=1) > 0.5
+        rims, along, normals = rims[keep], along[keep], self.map.frontier_normals[keep]
+        normals = normals * np.sign(np.einsum("ij,ij->i", normals, outward[observed.query(rims)[1]]) + 1e-9)[:, None]
+        entries = rims + RIM_OFFSET * along
+        return entries, -normals, np.full(len(rims), RIM_DEPTH), entries + RIM_STANDOFF * normals
+
     def _start_flight(self, pose: np.ndarray, workspace: np.ndarray) -> bool:
         """Plan a flight along the nearest untried probe line; False if there is none."""
         if not self.observed:
             return False
-        observed = cKDTree(np.concatenate(self.observed))
+        points = np.concatenate(self.observed)
+        outward = np.repeat(np.array(self.outward), [len(b) for b in self.observed], axis=0)
+        observed = cKDTree(points)
         box = object_box(workspace)
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-        entries, directions, lengths, starts = self.probe_lines(box, observed)
+        lines = zip(self.rim_lines(observed, outward), self.probe_lines(box, observed))
+        entries, directions, lengths, starts = (np.concatenate(pair) for pair in lines)
         untried = np.ones(len(entries), dtype=bool)
         if self.tried:
             untried = cKDTree(np.array(self.tried)).query(entries, distance_upper_bound=TRIED_RADIUS)[0] > TRIED_RADIUS
