@@ -7,7 +7,8 @@ REWARDS = ("tm", "am", "amb")
 
 
 def library_models() -> list[dict]:
-    """Built-in and bundled policies of the library, as model rows (id, name, kind, state, reward, path, meta)."""
+    """Built-in and bundled policies of the library, as model rows (id, name, kind, state, reward, path, meta,
+    default), then the navigated `heuristic+nav` and the default policy when it is a `+nav` spec."""
     from actexplore import policies
 
     rows = [{"id": name, "name": name, "kind": "builtin", "state": None, "reward": None, "path": None, "meta": {}}
@@ -17,14 +18,36 @@ def library_models() -> list[dict]:
         meta = {k: v for k, v in item["card"].items() if isinstance(v, (str, int, float, bool, type(None)))}
         rows.append({"id": item["spec"], "name": item["name"], "kind": "bundled", "state": config.get("state"),
                      "reward": config.get("reward"), "path": item["path"], "meta": meta})
+    for spec in ("heuristic" + policies.NAV_SUFFIX, policies.DEFAULT_POLICY):
+        if all(r["id"] != spec for r in rows):
+            derived = with_suffixes(rows, spec)
+            if derived is not None:
+                rows.append(derived)
+    for row in rows:
+        row["default"] = row["id"] == policies.DEFAULT_POLICY
     return rows
 
 
-def best_model(models: list[dict]) -> dict:
-    """The policy a newcomer should see first: the default bundled model, else any bundled, else the heuristic."""
-    from actexplore.policies import DEFAULT_POLICY
+def with_suffixes(rows: list[dict], spec: str) -> dict | None:
+    """The row of `spec` = a listed policy plus `+visits`/`+nav` suffixes (actexplore.policies), or None."""
+    from actexplore import policies
 
-    for test in (lambda m: m["id"] == DEFAULT_POLICY, lambda m: m["kind"] == "bundled", lambda m: m["id"] == "heuristic"):
+    base = spec
+    while base.endswith((policies.NAV_SUFFIX, policies.VISITS_SUFFIX)):
+        base = base.removesuffix(policies.NAV_SUFFIX).removesuffix(policies.VISITS_SUFFIX)
+    if base == spec:
+        return None
+    row = next((r for r in rows if r["id"] == base), None)
+    if row is None:
+        return None
+    suffixes = spec[len(base):]
+    path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path
+    return dict(row, id=spec, name=row["name"] + suffixes, path=path, default=False)
+
+
+def best_model(models: list[dict]) -> dict:
+    """The policy a newcomer should see first: the default policy, else any bundled, else the heuristic."""
+    for test in (lambda m: m.get("default"), lambda m: m["kind"] == "bundled", lambda m: m["id"] == "heuristic"):
         hit = next((m for m in models if test(m)), None)
         if hit is not None:
             return hit

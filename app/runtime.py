@@ -152,9 +152,16 @@ class Runtime:
         return library_models() + trained
 
     def resolve_model(self, name: str) -> dict:
-        for row in self.models():
+        """The model row of a policy id or name, also with `+visits`/`+nav` suffixes; NotFound when unknown."""
+        from app.policies import with_suffixes
+
+        rows = self.models()
+        for row in rows:
             if row["id"] == name or row["name"] == name:
                 return row
+        derived = with_suffixes(rows, name)
+        if derived is not None:
+            return derived
         raise NotFound(f"unknown policy {name!r}; policies are {', '.join(m['id'] for m in self.models())}")
 
     # -- sessions -------------------------------------------------------------------------------

@@ -46,6 +46,7 @@ class ModelOut(BaseModel):
     created: float | None = None
     job_id: str | None = None
     meta: dict = Field(default_factory=dict)
+    default: bool = Field(False, description="the best policy, which `explore` and the dashboard start with")
 
 
 class SessionCreate(Strict):

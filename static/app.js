@@ -27,7 +27,7 @@ async function loadCatalog() {
   const current = $("#policy").value;
   $("#policy").innerHTML = models.map(m => `<option value="${m.id}">${m.name} [${m.kind}]</option>`).join("");
   if (current && models.some(m => m.id === current)) $("#policy").value = current;
-  else { const best = models.find(m => m.kind === "bundled") || models[0]; if (best) $("#policy").value = best.id; }
+  else { const best = models.find(m => m.default) || models.find(m => m.kind === "bundled") || models[0]; if (best) $("#policy").value = best.id; }
   policyChanged();
 }
 

@@ -14,6 +14,8 @@ import trimesh
 from conftest_app import Server, wait_for
 from rerun.chunk import RrdReader
 
+from actexplore.policies import DEFAULT_POLICY
+
 pytestmark = pytest.mark.slow
 
 
@@ -39,7 +41,10 @@ def test_health_objects_models(server):
     assert {"sphere", "cube", "banana"} <= set(names) and names["banana"]["downloaded"]
     assert names["sphere"]["area_cm2"] == pytest.approx(4 * np.pi * 3.0**2, rel=0.02)
     models = server.client.get("/api/models").json()
-    assert "random" in {m["id"] for m in models}
+    assert {"random", "heuristic+nav", DEFAULT_POLICY} <= {m["id"] for m in models}
+    assert [m["id"] for m in models if m["default"]] == [DEFAULT_POLICY]  # the dashboard starts with it
+    navigated = server.client.get("/api/models/bundled:amb-tts-bc+visits+nav").json()  # any listed policy plus suffixes
+    assert navigated["kind"] == "bundled" and navigated["state"] == "tts" and navigated["name"] == "amb-tts-bc+visits+nav"
     assert server.client.get("/docs").status_code == 200
     spec = server.client.get("/openapi.json").json()
     assert "/api/sessions/{session_id}/mesh" in spec["paths"]

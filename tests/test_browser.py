@@ -10,6 +10,8 @@ import pytest
 import trimesh
 from conftest_app import Server
 
+from actexplore.policies import DEFAULT_POLICY
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 CHROMIUM = "/usr/bin/chromium"
 
@@ -49,6 +51,7 @@ def _server_side(server) -> str:
 def test_launch_watch_and_download(server, page, tmp_path):
     page.goto(server.url + "/")
     page.wait_for_selector("#object option[value=banana]", state="attached")
+    assert page.input_value("#policy") == DEFAULT_POLICY  # the form starts with the best policy
     page.select_option("#object", "banana")
     page.select_option("#policy", "random")
     page.fill("#steps", "12000")  # a run of ~15 s, so the page shows it running for many samples
