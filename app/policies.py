@@ -38,9 +38,9 @@ def with_suffixes(rows: list[dict], spec: str) -> dict | None:
     if base == spec:
         return None
     row = next((r for r in rows if r["id"] == base), None)
-    if row is None:
-        return None
     suffixes = spec[len(base):]
+    if row is None or (policies.VISITS_SUFFIX in suffixes and row["kind"] == "builtin"):  # +visits: learned models only
+        return None
     path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path
     return dict(row, id=spec, name=row["name"] + suffixes, path=path, default=False)
 

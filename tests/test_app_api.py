@@ -45,6 +45,7 @@ def test_health_objects_models(server):
     assert [m["id"] for m in models if m["default"]] == [DEFAULT_POLICY]  # the dashboard starts with it
     navigated = server.client.get("/api/models/bundled:amb-tts-bc+visits+nav").json()  # any listed policy plus suffixes
     assert navigated["kind"] == "bundled" and navigated["state"] == "tts" and navigated["name"] == "amb-tts-bc+visits+nav"
+    assert server.client.get("/api/models/heuristic+visits").status_code == 404  # the visit penalty needs a learned model
     assert server.client.get("/docs").status_code == 200
     spec = server.client.get("/openapi.json").json()
     assert "/api/sessions/{session_id}/mesh" in spec["paths"]
