@@ -59,7 +59,6 @@ def _random_poses(point: np.ndarray, normal: np.ndarray, count: int, rng: np.ran
 def missed_mask(spec, policy: str, episodes: int, steps: int) -> np.ndarray:
     """(N,) True for the ground-truth points that no episode of `policy` (seeds 0..episodes-1) covered."""
     from actexplore.env import ExplorationEnv
-    from actexplore.metrics import SurfaceCoverage
     from actexplore.policies import load_policy, policy_state
     from actexplore.session import Session
 
@@ -67,12 +66,10 @@ def missed_mask(spec, policy: str, episodes: int, steps: int) -> np.ndarray:
     for seed in range(episodes):
         env = ExplorationEnv(spec, state=policy_state(policy) or "tts", iou_stop=None, horizon=steps)
         try:
-            result = Session(env, load_policy(policy, seed), steps, seed).run()
+            Session(env, load_policy(policy, seed), steps, seed).run()
+            missed &= ~env.coverage.covered  # the env's own IoU coverage of the episode
         finally:
             env.close()
-        coverage = SurfaceCoverage(spec.gt_points)
-        coverage.add(result.points)
-        missed &= ~coverage.covered
     return missed
 
 

@@ -158,9 +158,8 @@ class ProbeNavigator(Policy):
         """Plan a flight along the nearest untried probe line; False if there is none."""
         if not self.observed:
             return False
-        points = np.concatenate(self.observed)
+        observed = cKDTree(np.concatenate(self.observed))
         outward = np.repeat(np.array(self.outward), [len(b) for b in self.observed], axis=0)
-        observed = cKDTree(points)
         box = object_box(workspace)
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
         lines = zip(self.rim_lines(observed, outward), self.probe_lines(box, observed))
