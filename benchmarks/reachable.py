@@ -21,8 +21,9 @@ from ACTEXPLORE_OBJECTS (or the default objects directory) or are procedural sha
 from __future__ import annotations
 
 import argparse
+import queue
 from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
+from multiprocessing import Manager, get_context
 
 import numpy as np
 
@@ -73,9 +74,10 @@ def missed_mask(spec, policy: str, episodes: int, steps: int) -> np.ndarray:
     return missed
 
 
-def reachable_rows(args: tuple[str, int, int, int, str | None, int, int]) -> list[tuple[str, str, int, int]]:
+def reachable_rows(args: tuple[str, int, int, int, str | None, int, int], ticks=None) -> list[tuple[str, str, int, int]]:
     """(object, which points, points found reachable, points tried) rows for one object: all points, or with
-    `missed_by` the points its episodes all missed and, as a control, those they covered."""
+    `missed_by` the points its episodes all missed and, as a control, those they covered. Puts a 1 on the
+    `ticks` queue (if given) after each point."""
     name, points, poses, seed, missed_by, episodes, steps = args
     import torch
     from scipy.spatial import cKDTree
@@ -108,6 +110,8 @@ def reachable_rows(args: tuple[str, int, int, int, str | None, int, int]) -> lis
                     if not reading.refused and len(reading.points) and cKDTree(reading.points).query(point)[0] <= DELTA:
                         found += 1
                         break
+                if ticks is not None:
+                    ticks.put(1)
             rows.append((name, label, found, len(chosen)))
     finally:
         world.close()
@@ -139,12 +143,21 @@ def main() -> None:
     jobs = [(name, args.points, args.poses, args.seed, args.missed_by, args.episodes, args.steps)
             for name in args.objects.split(",")]
     print(f"reachable surface: {args.points} points per row, up to {args.poses} random poses each")
-    print("| object | points | reachable % (95 % interval) |\n|---|---|---|")
-    with ProcessPoolExecutor(args.workers, mp_context=get_context("forkserver")) as pool:
-        for rows in tqdm(pool.map(reachable_rows, jobs), total=len(jobs), desc="objects", leave=False):
-            for name, label, found, tried in rows:
-                low, high = wilson_interval(found, tried)
-                print(f"| {name} | {label} | {100 * found / tried:.1f} ({100 * low:.1f}-{100 * high:.1f}) |", flush=True)
+    print("| object | points | reachable % (95 % interval) |\n|---|---|---|", flush=True)
+    with Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=get_context("forkserver")) as pool:
+        ticks = manager.Queue()
+        futures = [pool.submit(reachable_rows, job, ticks) for job in jobs]
+        total_rows = len(jobs) * (1 if args.missed_by is None else 2)
+        with tqdm(total=total_rows * args.points, desc="points", unit="point", leave=False) as bar:
+            for future in futures:  # in object order; the bar moves with every point of any object
+                while not future.done():
+                    try:
+                        bar.update(ticks.get(timeout=0.5))
+                    except queue.Empty:
+                        pass
+                for name, label, found, tried in future.result():
+                    low, high = wilson_interval(found, tried)
+                    bar.write(f"| {name} | {label} | {100 * found / tried:.1f} ({100 * low:.1f}-{100 * high:.1f}) |")
 
 
 if __name__ == "__main__":
