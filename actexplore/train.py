@@ -45,6 +45,7 @@ class TrainConfig:
     seed: int = 0
     horizon: int = 5000
     iou_stop: float | None = 0.9
+    coverage_reward: float = 0.0  # reward per cm^2 of surface first covered, added to the paper's (0 = the paper's reward)
     # PPO
     n_steps: int = 1024  # per env (METHOD.md)
     batch_size: int = 256
@@ -129,6 +130,7 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
             objects_dir=cfg.objects_dir,
             horizon=cfg.horizon,
             iou_stop=cfg.iou_stop,
+            coverage_reward=cfg.coverage_reward,
         )
         if cfg.memory:
             env = MemoryObservation(env)
@@ -518,7 +520,7 @@ def card_markdown(card: dict) -> str:
     ]
     cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "bc_steps", "bc_epochs"):
+                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "bc_steps", "bc_epochs"):
         if key not in cfg:
             continue
         lines.append(f"| {key} | {cfg[key]} |")

@@ -186,6 +186,24 @@ def test_touch_recovery_returns_to_last_contact():
     _, reward, _, _, info = env.step(TOUCH_RECOVERY)
     assert info["touching"] and reward == pytest.approx(-0.2)
 
+def test_coverage_reward_pays_per_cm2_of_surface_covered_first():
+    paper = ExplorationEnv("cube", iou_stop=None)
+    paid = ExplorationEnv("cube", iou_stop=None, coverage_reward=2.0)
+    paper.reset(seed=0)
+    paid.reset(seed=0)
+    area_cm2 = paid.world.ground_truth.area_m2 * 1e4
+    extras = []
+    for action in [2, 2, 2, 3, 3, 3, 3, 3]:  # slide along a face, then back over the same ground and on
+        before = paid.coverage.iou
+        _, reward_paper, *_ = paper.step(action)
+        _, reward_paid, *_ = paid.step(action)
+        extras.append(reward_paid - reward_paper)
+        assert reward_paid - reward_paper == pytest.approx(2.0 * (paid.coverage.iou - before) * area_cm2)
+    assert max(extras) > 0 and min(extras) == pytest.approx(0.0)
+    paper.close()
+    paid.close()
+
+
 
 def trajectory(seed):
     env = gym.make("ActExplore-v0", object="banana", state="tts", reward="amb", preset="paper")

@@ -108,6 +108,7 @@ class ExplorationEnv(gym.Env):
         self.coverage = self._coverages[name]
         if self.coverage is not None:
             self.coverage.reset()
+            self._cm2_per_gt_point = self.world.ground_truth.area_m2 * 1e4 / len(self.coverage.gt_points)
         self.point_map = PointMap(self.config.voxel_size)
         self.workspace = workspace_bounds(self.world.bounds)
         self.encoder.reset()
@@ -174,12 +175,15 @@ class ExplorationEnv(gym.Env):
             commanded = self.last_contact_pose
         else:
             commanded = apply_action(self.pose, action, c.translation_step, c.rotation_step)
+        covered_before = self.coverage.n_covered if self.coverage is not None else 0
         reading = self.world.move_to(commanded)
         self._observe(reading)
         terms = self.reward_model.step(self.pose, action, reading.pose, reading.contact_area)
         reward = terms.reward
         self.steps += 1
         iou = self.coverage.iou if self.coverage is not None else None
+        if c.coverage_reward and self.coverage is not None:
+            reward += c.coverage_reward * (self.coverage.n_covered - covered_before) * self._cm2_per_gt_point
         if c.coverage_bonus and not self._bonus_paid and iou is not None and iou >= 0.9:
             reward += c.coverage_bonus / self.steps
             self._bonus_paid = True
