@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from actexplore.env import ExplorationEnv
-from actexplore.env.actions import FORWARD, TOUCH_RECOVERY
+from actexplore.env.actions import FORWARD
 from actexplore.policies import ProbeNavigator, load_policy, policy_state
 from actexplore.policies.base import Policy
 
@@ -92,25 +92,3 @@ def test_rim_lines_land_just_past_the_rim_of_the_observed_surface():
     inward = -(entries - centre) / np.linalg.norm(entries - centre, axis=1, keepdims=True)
     assert np.all(np.einsum("ij,ij->i", directions, inward) > 0.9)  # along the surface normal, into the sphere
     assert np.all(np.linalg.norm(starts - centre, axis=1) > 0.055)  # starting clear of the surface
-
-
-def test_flights_that_end_out_of_contact_hand_back_with_touch_recovery():
-    """Flights that find nothing (here the sensor is left where it is, out of contact) each end with the
-    touch recovery move, and the next flight starts after the next stall."""
-    navigator = ProbeNavigator(PressOnly(), stall_steps=10, max_flight=5)
-    env = ExplorationEnv("cube", iou_stop=None)
-    obs, info = env.reset(seed=0)
-    navigator.reset()
-    navigator.act(obs, info)  # the first touch's points: the navigator has a surface to plan from
-    env.close()
-    nothing = {**info, "new_points": np.empty((0, 3)), "touching": False, "refused": False, "action": FORWARD}
-    starts, after_flight = [], []
-    for step in range(400):
-        flying = bool(navigator.plan)
-        action = navigator.act(obs, nothing)
-        if navigator.plan and not flying:
-            starts.append(step)
-        if flying and not navigator.plan:
-            after_flight.append(action)
-    assert len(starts) >= 4 and np.all(np.diff(starts) > 10)
-    assert after_flight and all(a == TOUCH_RECOVERY for a in after_flight)

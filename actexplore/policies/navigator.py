@@ -22,8 +22,7 @@ arrived over the last `stall_steps` steps, the navigator takes over for one flig
    retried with the gel tilted 15 degrees each way about its y and z axes.
 
 Any other refused move or a flight over `max_flight` steps ends the flight where the sensor is, and the
-explorer goes on from there; a flight that ends out of contact first takes the touch recovery move back to
-the last contact pose. Touching new surface on the way hands back at once. The object's box
+explorer goes on from there. Touching new surface on the way hands back at once. The object's box
 is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
 shrunk back; the navigator uses nothing else of the object, only the pose, contact and observed points.
 """
@@ -37,7 +36,7 @@ from itertools import product
 import numpy as np
 from scipy.spatial import cKDTree
 
-from actexplore.env.actions import FORWARD, TOUCH_RECOVERY, apply_action
+from actexplore.env.actions import FORWARD, apply_action
 from actexplore.env.env import object_box
 from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.memory import VoxelMap
@@ -283,8 +282,7 @@ class ProbeNavigator(Policy):
         """The navigator's move this step, or None to let the explorer act."""
         pose = np.asarray(info["pose"])
         workspace = np.asarray(info["workspace"])
-        flying = bool(self.plan)
-        if flying:
+        if self.plan:
             self.flight_steps += 1
             found_surface = len(self.recent) and self.recent[-1] >= 5 and self.flight_steps > 1
             phase = self.plan[0]
@@ -297,13 +295,13 @@ class ProbeNavigator(Policy):
                 self.plan = []
         elif len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points:
             self.recent.clear()
-            flying = self._start_flight(pose, workspace)
-        if not flying:
+            if not self._start_flight(pose, workspace):
+                return None
+        if not self.plan:
             return None
-        action = self._flight_action(pose, info, workspace) if self.plan else None
-        if action is None:  # the flight is over
+        action = self._flight_action(pose, info, workspace)
+        if action is None:
             self.recent.clear()
-            return None if info.get("touching") else TOUCH_RECOVERY
         return action
 
     def act(self, obs: np.ndarray, info: dict) -> int:
