@@ -186,7 +186,9 @@ def test_touch_recovery_returns_to_last_contact():
     _, reward, _, _, info = env.step(TOUCH_RECOVERY)
     assert info["touching"] and reward == pytest.approx(-0.2)
 
+
 def test_coverage_reward_pays_per_cm2_of_surface_covered_first():
+    """--coverage-reward adds W x the cm^2 of ground truth a step covers first, and nothing for ground covered before."""
     paper = ExplorationEnv("cube", iou_stop=None)
     paid = ExplorationEnv("cube", iou_stop=None, coverage_reward=2.0)
     paper.reset(seed=0)
@@ -202,7 +204,6 @@ def test_coverage_reward_pays_per_cm2_of_surface_covered_first():
     assert max(extras) > 0 and min(extras) == pytest.approx(0.0)
     paper.close()
     paid.close()
-
 
 
 def trajectory(seed):
