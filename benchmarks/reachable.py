@@ -140,8 +140,21 @@ def main() -> None:
     args = parser.parse_args()
     from tqdm import tqdm
 
+    from actexplore.objects import ObjectError
+    from actexplore.policies import PolicyError, load_policy
+    from actexplore.shapes import load_shape_or_object
+
+    names = args.objects.split(",")
+    try:  # an unknown object or policy stops here, before any search starts
+        for name in names:
+            load_shape_or_object(name)
+        if args.missed_by:
+            load_policy(args.missed_by)
+    except (ObjectError, PolicyError) as exc:
+        parser.error(str(exc))
+
     jobs = [(name, args.points, args.poses, args.seed, args.missed_by, args.episodes, args.steps)
-            for name in args.objects.split(",")]
+            for name in names]
     print(f"reachable surface: {args.points} points per row, up to {args.poses} random poses each")
     print("| object | points | reachable % (95 % interval) |\n|---|---|---|", flush=True)
     with Manager() as manager, ProcessPoolExecutor(args.workers, mp_context=get_context("forkserver")) as pool:
