@@ -7,7 +7,8 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.objects import OBJECT_CENTRE
-from actexplore.shapes import ALL_SHAPES, SHAPES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape, superquadric_parameters
+from actexplore.shapes import (ALL_SHAPES, PRIMITIVE_SHAPES, SHAPES, TILTED_BASES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape,
+                               superquadric_parameters)
 
 
 @pytest.mark.parametrize("name", sorted(ALL_SHAPES))
@@ -35,6 +36,15 @@ def test_composites_are_one_body_joining_their_parts():
         assert len(mesh.split(only_watertight=False)) == 1 and max(mesh.extents) <= 0.21
         # the union hides the parts' overlaps: less area than the parts', more volume than the trunk's
         assert mesh.area < sum(p.area for p in parts) and mesh.volume > parts[0].volume
+
+
+def test_tilted_shapes_are_their_primitive_turned():
+    for i in range(12):
+        base, mesh = PRIMITIVE_SHAPES[TILTED_BASES[i % 6]](), shape(f"tilted-{i}").mesh
+        # the same vertices (in order) turned by one rotation, not an axis permutation
+        turn = np.linalg.lstsq(base.vertices - base.vertices.mean(0), mesh.vertices - mesh.vertices.mean(0), rcond=None)[0]
+        assert np.allclose(turn @ turn.T, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(turn), 1.0)
+        assert np.abs(turn).max(axis=0).min() < 0.95, i  # some axis of the primitive lies >= 18 degrees off every world axis
 
 
 def test_validation_shapes_are_held_out_from_training():
