@@ -102,6 +102,7 @@ def train(
     n_epochs: Optional[int] = typer.Option(None, "--n-epochs"),
     learning_rate: Optional[float] = typer.Option(None, "--lr"),
     ent_coef: Optional[float] = typer.Option(None, "--ent-coef"),
+    gamma: Optional[float] = typer.Option(None, "--gamma", min=0.0, max=1.0, help="PPO's discount factor (default 0.99)"),
     net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
@@ -118,7 +119,7 @@ def train(
     from actexplore.train import TrainConfig
     from actexplore.train import train as run_training
 
-    overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, pool=pool,
+    overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
                      checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
