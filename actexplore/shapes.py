@@ -3,7 +3,8 @@
 Every shape is a closed trimesh in metres with its bounding-box centre at (0, 0, 0.10) m,
 like the catalog's objects. `SHAPES` are for training: primitives, a torus, six seeded random
 superquadrics (90-450 cm^2), eight seeded random composites, a trunk with one or two limbs
-(370-600 cm^2, non-convex), and twelve `tilted-i`: the box and the five primitives in seeded random orientations. `VALIDATION_SHAPES` are never trained on: they are where choices
+(370-600 cm^2, non-convex), and twelve `tilted-i`: the box and the five primitives, each in two
+seeded random orientations. `VALIDATION_SHAPES` are never trained on: they are where choices
 about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
 evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2); four of them are non-convex.
 """
@@ -107,26 +108,26 @@ def _composite(index: int) -> trimesh.Trimesh:
     return trimesh.boolean.union(composite_parts(index), engine="manifold")
 
 
-PRIMITIVE_SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
-    "cube": lambda: primitive_mesh("cube"),
+_PRIMITIVES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "cylinder": lambda: trimesh.creation.cylinder(radius=0.035, height=0.10, sections=64),
     "capsule": lambda: trimesh.creation.capsule(height=0.06, radius=0.02, count=(32, 32)),
     "ellipsoid": _ellipsoid,
     "plate": lambda: trimesh.creation.box(extents=(0.08, 0.015, 0.06)),
     "torus": _torus,
 }
-TILTED_BASES = tuple(PRIMITIVE_SHAPES)  # tilted-i is TILTED_BASES[i % 6]
+# the primitives the tilted shapes turn: tilted-i turns the (i % 6)-th
+TILTED_BASES: dict[str, Callable[[], trimesh.Trimesh]] = {"cube": lambda: primitive_mesh("cube"), **_PRIMITIVES}
 
 
 def _tilted(index: int) -> trimesh.Trimesh:
-    """Training primitive TILTED_BASES[index % 6] (the cube is the paper's box) turned by a seeded random rotation."""
-    mesh = PRIMITIVE_SHAPES[TILTED_BASES[index % len(TILTED_BASES)]]()
+    """The (index % 6)-th of TILTED_BASES (the paper's box first) turned by a seeded random rotation."""
+    mesh = list(TILTED_BASES.values())[index % len(TILTED_BASES)]()
     mesh.apply_transform(trimesh.transformations.random_rotation_matrix(np.random.default_rng(3000 + index).random(3)))
     return mesh
 
 
 SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
-    **{name: make for name, make in PRIMITIVE_SHAPES.items() if name != "cube"},  # the cube is a catalog primitive
+    **_PRIMITIVES,
     **{f"superquadric-{i}": partial(_superquadric, i) for i in range(6)},
     **{f"composite-{i}": partial(_composite, i) for i in range(8)},
     **{f"tilted-{i}": partial(_tilted, i) for i in range(12)},

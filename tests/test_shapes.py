@@ -7,7 +7,7 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.objects import OBJECT_CENTRE
-from actexplore.shapes import (ALL_SHAPES, PRIMITIVE_SHAPES, SHAPES, TILTED_BASES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape,
+from actexplore.shapes import (ALL_SHAPES, SHAPES, TILTED_BASES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape,
                                superquadric_parameters)
 
 
@@ -40,7 +40,7 @@ def test_composites_are_one_body_joining_their_parts():
 
 def test_tilted_shapes_are_their_primitive_turned():
     for i in range(12):
-        base, mesh = PRIMITIVE_SHAPES[TILTED_BASES[i % 6]](), shape(f"tilted-{i}").mesh
+        base, mesh = list(TILTED_BASES.values())[i % 6](), shape(f"tilted-{i}").mesh
         # the same vertices (in order) turned by one rotation, not an axis permutation
         turn = np.linalg.lstsq(base.vertices - base.vertices.mean(0), mesh.vertices - mesh.vertices.mean(0), rcond=None)[0]
         assert np.allclose(turn @ turn.T, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(turn), 1.0)
