@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import signal
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -61,16 +63,29 @@ def explore(
         if result.steps % 25 == 0:
             bar.set_postfix(iou=f"{result.iou:.3f}")
 
+    # Ctrl-C ends the run between two steps, so no step, sink write or PyBullet call is cut in half
+    # (an interrupted recorder could hang on close); a second Ctrl-C interrupts at once
+    interrupted = threading.Event()
+
+    def on_ctrl_c(signum, frame) -> None:
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        interrupted.set()
+
+    previous_handler = signal.signal(signal.SIGINT, on_ctrl_c)
     try:
-        session.run(on_step=progress)
+        session.run(stop=interrupted.is_set, on_step=progress)
     except KeyboardInterrupt:
-        typer.secho("interrupted: writing what was gathered", fg=typer.colors.YELLOW, err=True)
+        pass
     except Exception as exc:  # the run failed: keep its data, then report
         typer.secho(f"run failed at step {session.result.steps}: {exc}", fg=typer.colors.RED, err=True)
     finally:
         bar.close()
+        if interrupted.is_set():
+            typer.secho("interrupted: writing what was gathered", fg=typer.colors.YELLOW, err=True)
         metrics = write_artifacts(session.result, out, spec.gt_points)
         env.close()
+        signal.signal(signal.SIGINT, previous_handler)
     chamfer = f"{metrics['chamfer_cm']:.3f} cm" if metrics["chamfer_cm"] is not None else "n/a"
     typer.echo(
         f"{metrics['status']}: {metrics['steps']} steps, IoU {metrics['iou']:.4f}, Chamfer-L1 {chamfer}, "
