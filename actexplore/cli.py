@@ -75,7 +75,7 @@ def explore(
     previous_handler = signal.signal(signal.SIGINT, on_ctrl_c)
     try:
         session.run(stop=interrupted.is_set, on_step=progress)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # the second Ctrl-C: the flag is set, so the message below says so
         pass
     except Exception as exc:  # the run failed: keep its data, then report
         typer.secho(f"run failed at step {session.result.steps}: {exc}", fg=typer.colors.RED, err=True)
