@@ -377,8 +377,8 @@ class Runtime:
     def create_training(self, req) -> dict:
         objects = [self.resolve_object(o) for o in req.objects]
         id = uuid.uuid4().hex[:12]
-        config = {"state": req.state, "reward": req.reward, "steps": req.steps, "objects": [o["path"] or o["name"] for o in objects],
-                  "seed": req.seed, "horizon": req.horizon, "envs": req.envs, "bc_steps": req.bc_steps, "memory": req.memory, "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}
+        config = {**req.model_dump(), "objects": [o["path"] or o["name"] for o in objects],
+                  "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}
         row = {"id": id, "status": "queued", "config": {**req.model_dump(), "objects": [o["name"] for o in objects]},
                "step": 0, "total": req.steps, "mean_iou": None, "model_id": None, "error": None,
                "started": None, "finished": None, "worker_pid": None}

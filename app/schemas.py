@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 SessionStatus = Literal["queued", "running", "finished", "stopped", "failed", "interrupted"]
 JobStatus = Literal["queued", "running", "finished", "cancelled", "failed", "interrupted"]
 State = Literal["depth", "tta", "tts"]
 Reward = Literal["tm", "am", "amb"]
+Preset = Literal["paper", "reference"]
 
 
 class Strict(BaseModel):
@@ -109,6 +110,21 @@ class TrainingCreate(Strict):
     memory: bool = Field(False, description=(
         "add the episode-memory features (novelty and visits of each move, last action, nearest frontier, stall; "
         "docs/learning.md) to the state, as the CLI's recipe and the default bundled model do. Default false: the paper's state"))
+    lstm: bool = Field(False, description="RecurrentPPO with MlpLstmPolicy (the paper's depth+LSTM; use with state 'depth')")
+    preset: Preset = "paper"
+    iou_stop: float | None = Field(None, gt=0.0, le=1.0, description=(
+        "end a training episode at this surface IoU (default: the paper's 0.9; the CLI's recipe uses 0.97)"))
+    learning_rate: float | None = Field(None, gt=0.0, le=0.1, description="PPO's learning rate (default: 3e-4, or 1e-4 after imitation)")
+    ent_coef: float | None = Field(None, ge=0.0, le=1.0, description="PPO's entropy coefficient (default 0.01)")
+    gamma: float | None = Field(None, ge=0.0, le=1.0, description="PPO's discount factor (default 0.99)")
+    coverage_reward: float | None = Field(None, ge=0.0, le=100.0, description=(
+        "reward per cm^2 of surface a step covers first, added to the method's reward (default 0: the paper's reward)"))
+
+    @model_validator(mode="after")
+    def _memory_or_lstm(self) -> "TrainingCreate":
+        if self.memory and self.lstm:
+            raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
+        return self
 
 
 class TrainingOut(BaseModel):

@@ -129,6 +129,10 @@ def test_errors(server, finished, tmp_path):
     assert r.status_code == 409 and "finished" in r.json()["detail"]
     assert c.post("/api/training-jobs", json={"objects": ["teapot"], "steps": 1000}).status_code == 404
     assert c.post("/api/training-jobs", json={"objects": [], "steps": 1000}).status_code == 422
+    r = c.post("/api/training-jobs", json={"objects": ["cube"], "memory": True, "lstm": True})
+    assert r.status_code == 422 and "do not combine" in r.json()["detail"][0]["msg"]
+    r = c.post("/api/training-jobs", json={"objects": ["cube"], "gamma": 1.5})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "gamma"
 
     # uploads: over the limit, wrong type, broken mesh, then a good one that can be explored
     big = c.post("/api/objects", files={"file": ("big.obj", b"v 0 0 0\n" * 400_000)})

@@ -67,7 +67,9 @@ def test_cancel_training(server):
 
 
 def test_training_job_with_imitation_and_memory_yields_a_usable_model(server):
-    body = {"steps": 1024, "bc_steps": 600, "memory": True, "objects": ["sphere"], "horizon": 256, "envs": 1}
+    # the CLI's recipe (docs/learning.md), scaled down: its hyperparameters reach the card
+    recipe = {"iou_stop": 0.97, "learning_rate": 2e-4, "ent_coef": 0.005, "gamma": 0.98, "coverage_reward": 0.1}
+    body = {"steps": 1024, "bc_steps": 600, "memory": True, "objects": ["sphere"], "horizon": 256, "envs": 1, **recipe}
     r = server.client.post("/api/training-jobs", json=body)
     assert r.status_code == 201, r.text
     id = r.json()["id"]
@@ -78,6 +80,7 @@ def test_training_job_with_imitation_and_memory_yields_a_usable_model(server):
     out = server.data_dir / "training" / id
     card = json.loads((out / "card.json").read_text())
     assert card["pretraining"]["bc_samples"] == 600 and card["config"]["bc_steps"] == 600 and card["config"]["memory"]
+    assert {k: card["config"][k] for k in recipe} == recipe
     log = (out / "log.txt").read_text()
     assert "imitation: demonstration step 600/600" in log and log.index("imitation:") < log.index("ppo:")
     s = server.wait_session(server.create_session(object="sphere", policy=final["model_id"], steps=200)["id"])
