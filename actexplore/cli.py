@@ -29,7 +29,7 @@ def fail(message: str) -> None:
 
 @app.command()
 def explore(
-    object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill) or a mesh file"),
+    object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill), procedural shape (torus, vase) or a mesh file"),
     policy: str = typer.Option(DEFAULT_POLICY, "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip, optionally +visits (learned) and/or +nav (default: the best bundled policy)"),
     steps: int = typer.Option(2000, "--steps", min=1, help="steps after the first touch"),
     seed: int = typer.Option(0, "--seed"),
@@ -46,9 +46,10 @@ def explore(
     from actexplore.policies import PolicyError, load_policy
     from actexplore.record import RerunRecorder
     from actexplore.session import Session, write_artifacts
+    from actexplore.shapes import load_shape_or_object
 
     try:
-        spec = load_object(object, objects_dir, scale)
+        spec = load_shape_or_object(object, objects_dir, scale)
         env = ExplorationEnv(spec, state=state, reward=reward, preset=preset, iou_stop=None, horizon=steps)
         pol = load_policy(policy, seed)
     except (ObjectError, PolicyError, ValueError) as exc:
@@ -315,6 +316,7 @@ def bench(
 ) -> None:
     """Median env.step time against the raycast alone, and late against early steps, on one core."""
     from actexplore.bench import bench_env, format_report
+    from actexplore.shapes import load_shape_or_object
 
     if serve:
         import subprocess
@@ -325,7 +327,7 @@ def bench(
         raise typer.Exit(subprocess.call([sys.executable, str(script), "--object", objects.split(",")[0], *extra]))
 
     try:
-        report = {name: bench_env(load_object(name, objects_dir), steps) for name in objects.split(",")}
+        report = {name: bench_env(load_shape_or_object(name, objects_dir), steps) for name in objects.split(",")}
     except ObjectError as exc:
         fail(str(exc))
     typer.echo(json.dumps(report, indent=1) if as_json else format_report(report))

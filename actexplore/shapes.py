@@ -158,12 +158,13 @@ def shape(name: str) -> ObjectSpec:
     return ObjectSpec(name, "primitive", mesh)
 
 
-def load_shape_or_object(name: str, objects_dir=None) -> ObjectSpec:
-    """A procedural shape (training or validation) by name, else `objects.load_object` (catalog name or mesh path)."""
+def load_shape_or_object(name: str, objects_dir=None, scale: float = 1.0) -> ObjectSpec:
+    """A procedural shape (training or validation) by name, else `objects.load_object` (catalog name or mesh
+    path; `scale` applies to mesh files)."""
     if name in ALL_SHAPES:
         return shape(name)
     try:
-        return load_object(name, objects_dir)
+        return load_object(name, objects_dir, scale)
     except ObjectError as exc:
         raise ObjectError(f"{exc} Procedural shapes: {', '.join(ALL_SHAPES)}.") from None
 
