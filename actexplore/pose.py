@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -17,11 +18,15 @@ def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -
     return pose
 
 
+@lru_cache(maxsize=256)
 def axis_rotation(axis: int, angle: float) -> np.ndarray:
-    """(3, 3) rotation by `angle` radians about coordinate axis 0, 1 or 2."""
+    """(3, 3) rotation by `angle` radians about coordinate axis 0, 1 or 2 (read-only: cached, as the moves
+    use a few angles only)."""
     vec = np.zeros(3)
     vec[axis] = angle
-    return Rotation.from_rotvec(vec).as_matrix()
+    matrix = Rotation.from_rotvec(vec).as_matrix()
+    matrix.setflags(write=False)
+    return matrix
 
 
 def quaternion(pose: np.ndarray) -> np.ndarray:
