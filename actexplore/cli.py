@@ -278,11 +278,11 @@ def objects_list(objects_dir: Optional[Path] = ObjectsDir, as_json: bool = typer
         typer.echo(json.dumps(rows, indent=1))
         return
     typer.echo(f"objects directory: {objects_dir or default_objects_dir()}")
-    typer.echo(f"{'name':<12} {'source':<10} {'area cm^2':>10}  {'extents mm':<22} downloaded")
+    typer.echo(f"{'name':<15} {'source':<10} {'area cm^2':>10}  {'extents mm':<22} downloaded")
     for row in rows:
         area = f"{row['area_cm2']:.1f}" if row["area_cm2"] is not None else "-"
         ext = " x ".join(f"{e * 1000:.0f}" for e in row["extents_m"]) if row["extents_m"] else "-"
-        typer.echo(f"{row['name']:<12} {row['source']:<10} {area:>10}  {ext:<22} {'yes' if row['downloaded'] else 'no'}")
+        typer.echo(f"{row['name']:<15} {row['source']:<10} {area:>10}  {ext:<22} {'yes' if row['downloaded'] else 'no'}")
 
 
 @objects_app.command("download")

@@ -163,15 +163,22 @@ def load_object(name: str | Path, objects_dir: Path | None = None, scale: float 
 
 
 def catalog(objects_dir: Path | None = None) -> list[dict]:
-    """Rows for `actexplore objects list`: name, source, area_cm2, extents_m, downloaded."""
+    """Rows for `actexplore objects list`: name, source, area_cm2, extents_m, downloaded.
+
+    Sources: `primitive` (sphere, cube), `shape` (procedural training shapes), `validation` (procedural
+    shapes held out from training), `ycb`.
+    """
     from actexplore.download import YCB_OBJECTS
+    from actexplore.shapes import SHAPES, VALIDATION_SHAPES, shape  # shapes imports this module
 
     objects_dir = Path(objects_dir) if objects_dir else default_objects_dir()
     rows = []
     present = set(list_ycb(objects_dir))
-    for name in PRIMITIVES:
-        mesh = primitive_mesh(name)
-        rows.append(dict(name=name, source="primitive", area_cm2=mesh.area * 1e4, extents_m=mesh.extents.tolist(), downloaded=True))
+    meshes = [(name, "primitive", primitive_mesh(name)) for name in PRIMITIVES]
+    meshes += [(name, "shape", shape(name).mesh) for name in SHAPES]
+    meshes += [(name, "validation", shape(name).mesh) for name in VALIDATION_SHAPES]
+    for name, source, mesh in meshes:
+        rows.append(dict(name=name, source=source, area_cm2=mesh.area * 1e4, extents_m=mesh.extents.tolist(), downloaded=True))
     for name in sorted(present | set(YCB_OBJECTS)):
         row = dict(name=name, source="ycb", area_cm2=None, extents_m=None, downloaded=name in present)
         meta_path = objects_dir / "ycb" / name / "meta.json"

@@ -19,6 +19,7 @@ import numpy as np
 
 from app import worker
 from app.config import Settings
+from app.errors import field_error
 from app.pool import Job, PoolUnavailable, WorkerPool
 from app.store import Store
 
@@ -200,8 +201,6 @@ class Runtime:
     def _fixed(model: dict, key: str, asked: str | None, default: str) -> str:
         fixed = model.get(key)
         if fixed and asked and asked != fixed:
-            from app.errors import field_error
-
             raise field_error(key, f"policy {model['id']!r} was trained with {key} {fixed!r}; leave {key} out or use {fixed!r}")
         return fixed or asked or default
 
@@ -251,10 +250,10 @@ class Runtime:
             positions = []
         vertices = faces = None
         try:  # the ghost, while the object can still be loaded
-            from actexplore.objects import load_object
+            from actexplore.shapes import load_shape_or_object
 
             spec = json.loads((out / "spec.json").read_text())
-            mesh = load_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0)).mesh
+            mesh = load_shape_or_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0)).mesh
             vertices, faces = np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32)
         except Exception:
             pass
@@ -376,6 +375,9 @@ class Runtime:
 
     def create_training(self, req) -> dict:
         objects = [self.resolve_object(o) for o in req.objects]
+        held_out = [o["name"] for o in objects if o["source"] == "validation"]
+        if held_out:
+            raise field_error("objects", f"{', '.join(held_out)}: validation shapes are held out from training")
         id = uuid.uuid4().hex[:12]
         config = {**req.model_dump(), "objects": [o["path"] or o["name"] for o in objects],
                   "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}

@@ -32,7 +32,7 @@ class Health(BaseModel):
 
 class ObjectOut(BaseModel):
     name: str
-    source: str = Field(description="primitive | ycb | upload")
+    source: str = Field(description="primitive | shape (procedural, for training) | validation (procedural, held out from training) | ycb | upload")
     area_cm2: float | None
     extents_m: list[float] | None
     downloaded: bool

@@ -126,12 +126,12 @@ def run_session(spec: dict, out_dir: str, events, stop) -> None:
         import numpy as np
 
         from actexplore.env import ExplorationEnv
-        from actexplore.objects import load_object
         from actexplore.record import RerunRecorder
         from actexplore.session import Session, write_artifacts
+        from actexplore.shapes import load_shape_or_object
         from app.policies import make_policy
 
-        obj = load_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0))
+        obj = load_shape_or_object(spec["object_ref"], spec.get("objects_dir"), spec.get("scale", 1.0))
         env = ExplorationEnv(obj, state=spec["state"], reward=spec["reward"], preset=spec.get("preset", "paper"),
                              iou_stop=None, horizon=spec["steps"])
         policy = make_policy(spec["policy_ref"], spec["seed"])

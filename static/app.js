@@ -23,7 +23,7 @@ async function loadCatalog() {
   const usable = objects.filter(o => o.downloaded);
   const label = o => `${o.name} (${o.source}${o.area_cm2 ? ", " + o.area_cm2.toFixed(0) + " cm²" : ""})`;
   $("#object").innerHTML = usable.map(o => `<option value="${o.name}">${label(o)}</option>`).join("");
-  $("#t-objects").innerHTML = usable.map(o => `<option value="${o.name}" ${["sphere", "cube"].includes(o.name) ? "selected" : ""}>${label(o)}</option>`).join("");
+  $("#t-objects").innerHTML = usable.filter(o => o.source !== "validation").map(o => `<option value="${o.name}" ${["sphere", "cube"].includes(o.name) ? "selected" : ""}>${label(o)}</option>`).join("");
   const current = $("#policy").value;
   $("#policy").innerHTML = models.map(m => `<option value="${m.id}">${m.name} [${m.kind}]</option>`).join("");
   if (current && models.some(m => m.id === current)) $("#policy").value = current;

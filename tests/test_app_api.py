@@ -40,6 +40,9 @@ def test_health_objects_models(server):
     names = {o["name"]: o for o in server.client.get("/api/objects").json()}
     assert {"sphere", "cube", "banana"} <= set(names) and names["banana"]["downloaded"]
     assert names["sphere"]["area_cm2"] == pytest.approx(4 * np.pi * 3.0**2, rel=0.02)
+    assert names["torus"]["source"] == "shape" and names["vase"]["source"] == "validation"  # actexplore/shapes.py
+    s = server.wait_session(server.create_session(object="vase", policy="heuristic", steps=60)["id"])
+    assert s["status"] == "finished" and s["object"] == "vase" and s["iou"] > 0, s
     models = server.client.get("/api/models").json()
     assert {"random", "heuristic+nav", DEFAULT_POLICY} <= {m["id"] for m in models}
     assert [m["id"] for m in models if m["default"]] == [DEFAULT_POLICY]  # the dashboard starts with it
@@ -129,6 +132,8 @@ def test_errors(server, finished, tmp_path):
     assert r.status_code == 409 and "finished" in r.json()["detail"]
     assert c.post("/api/training-jobs", json={"objects": ["teapot"], "steps": 1000}).status_code == 404
     assert c.post("/api/training-jobs", json={"objects": [], "steps": 1000}).status_code == 422
+    r = c.post("/api/training-jobs", json={"objects": ["cube", "vase"]})
+    assert r.status_code == 422 and "held out from training" in r.json()["detail"][0]["msg"]
     r = c.post("/api/training-jobs", json={"objects": ["cube"], "memory": True, "lstm": True})
     assert r.status_code == 422 and "do not combine" in r.json()["detail"][0]["msg"]
     r = c.post("/api/training-jobs", json={"objects": ["cube"], "gamma": 1.5})

@@ -25,7 +25,7 @@ def job(server, id):
 
 
 def test_training_job_yields_a_model_that_drives_a_session(server):
-    body = {"state": "tts", "reward": "amb", "steps": 2048, "objects": ["sphere"], "seed": 0, "horizon": 256, "envs": 1}
+    body = {"state": "tts", "reward": "amb", "steps": 2048, "objects": ["sphere", "torus"], "seed": 0, "horizon": 256, "envs": 1}
     r = server.client.post("/api/training-jobs", json=body)
     assert r.status_code == 201, r.text
     id = r.json()["id"]
