@@ -11,7 +11,7 @@ from typing import Optional
 import typer
 from tqdm import tqdm
 
-from actexplore.objects import ObjectError, catalog, default_objects_dir, load_object
+from actexplore.objects import ObjectError, catalog, default_objects_dir
 from actexplore.policies import DEFAULT_POLICY
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Active tactile exploration of unknown objects.")

@@ -379,9 +379,10 @@ class Runtime:
         if held_out:
             raise field_error("objects", f"{', '.join(held_out)}: validation shapes are held out from training")
         id = uuid.uuid4().hex[:12]
-        config = {**req.model_dump(), "objects": [o["path"] or o["name"] for o in objects],
+        body = req.model_dump()
+        config = {**body, "objects": [o["path"] or o["name"] for o in objects],
                   "objects_dir": str(self.settings.objects_dir) if self.settings.objects_dir else None}
-        row = {"id": id, "status": "queued", "config": {**req.model_dump(), "objects": [o["name"] for o in objects]},
+        row = {"id": id, "status": "queued", "config": {**body, "objects": [o["name"] for o in objects]},
                "step": 0, "total": req.steps, "mean_iou": None, "model_id": None, "error": None,
                "started": None, "finished": None, "worker_pid": None}
         out = self.training_dir(id)
