@@ -169,16 +169,21 @@ def load_shape_or_object(name: str, objects_dir=None, scale: float = 1.0) -> Obj
         raise ObjectError(f"{exc} Procedural shapes: {', '.join(ALL_SHAPES)}.") from None
 
 
-def resolve_objects(names: list[str]) -> list:
-    """Training-env `object` entries: training shapes become ObjectSpecs, others stay catalog names.
-
-    Raises ValueError for a validation shape: those are never trained on.
-    """
+def check_trainable(names: list[str]) -> None:
+    """Raise ValueError naming the validation shapes among `names`: those are never trained on."""
     held_out = [n for n in names if n in VALIDATION_SHAPES]
     if held_out:
         raise ValueError(f"{', '.join(held_out)}: validation shapes are held out from training; "
                          f"training shapes are {', '.join(SHAPES)}")
+
+
+def resolve_objects(names: list[str]) -> list:
+    """Training-env `object` entries: training shapes become ObjectSpecs, others stay catalog names.
+
+    Raises ValueError for a validation shape (`check_trainable`).
+    """
+    check_trainable(names)
     return [shape(n) if n in SHAPES else n for n in names]
 
 
-__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "load_shape_or_object", "resolve_objects", "shape"]
+__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "check_trainable", "load_shape_or_object", "resolve_objects", "shape"]

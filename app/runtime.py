@@ -374,10 +374,13 @@ class Runtime:
     # -- training ---------------------------------------------------------------------------------
 
     def create_training(self, req) -> dict:
+        from actexplore.shapes import check_trainable
+
         objects = [self.resolve_object(o) for o in req.objects]
-        held_out = [o["name"] for o in objects if o["source"] == "validation"]
-        if held_out:
-            raise field_error("objects", f"{', '.join(held_out)}: validation shapes are held out from training")
+        try:
+            check_trainable([o["name"] for o in objects])
+        except ValueError as exc:
+            raise field_error("objects", str(exc)) from None
         id = uuid.uuid4().hex[:12]
         body = req.model_dump()
         config = {**body, "objects": [o["path"] or o["name"] for o in objects],
