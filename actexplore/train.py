@@ -303,6 +303,32 @@ def load_algorithm(path: str | Path, env=None):
     return PPO.load(path, env=env, device="cpu")
 
 
+class EpisodeTracker:
+    """Turns a vec env's per-step `dones` and `infos` (Monitor-wrapped envs) into finished-episode records.
+
+    Each record: iou (final), reward and length (from Monitor), steps_to_90 (the episode step at which the
+    IoU first reached 90 %, None if it never did) and object.
+    """
+
+    def __init__(self, n_envs: int):
+        self.episode_steps = [0] * n_envs
+        self.first_90: list[int | None] = [None] * n_envs
+
+    def step(self, dones, infos) -> list[dict]:
+        finished = []
+        for i, (done, info) in enumerate(zip(dones, infos)):
+            self.episode_steps[i] += 1
+            iou = float(info.get("iou") or 0.0)
+            if self.first_90[i] is None and iou >= 0.9:
+                self.first_90[i] = self.episode_steps[i]
+            if done and "episode" in info:
+                finished.append(dict(iou=iou, reward=float(info["episode"]["r"]), length=int(info["episode"]["l"]),
+                                     steps_to_90=self.first_90[i], object=info.get("object")))
+            if done:
+                self.episode_steps[i], self.first_90[i] = 0, None
+        return finished
+
+
 def _callback_class():
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -320,22 +346,19 @@ def _callback_class():
         def wall_s(self) -> float:
             return self._wall0 + time.perf_counter() - self._t0
 
+        def _on_training_start(self) -> None:
+            self.tracker = EpisodeTracker(self.training_env.num_envs)
+
         def _on_step(self) -> bool:
-            for done, info in zip(self.locals["dones"], self.locals["infos"]):
-                if not done or "episode" not in info:
-                    continue
-                iou = float(info.get("iou") or 0.0)
-                length = int(info["episode"]["l"])
-                ep = dict(iou=iou, reward=float(info["episode"]["r"]), length=length,
-                          steps_to_90=length if iou >= 0.9 else None, object=info.get("object"))
+            for ep in self.tracker.step(self.locals["dones"], self.locals["infos"]):
                 self.window = (self.window + [ep])[-20:]
                 self.state["episodes"] = self.state.get("episodes", 0) + 1
-                self.logger.record_mean("episode/iou", iou)
+                self.logger.record_mean("episode/iou", ep["iou"])
                 self.logger.record_mean("episode/reward", ep["reward"])
-                self.logger.record_mean("episode/length", length)
+                self.logger.record_mean("episode/length", ep["length"])
                 if ep["steps_to_90"] is not None:
-                    self.logger.record_mean("episode/steps_to_90", length)
-                self.logger.record_mean("episode/reached_90", float(iou >= 0.9))
+                    self.logger.record_mean("episode/steps_to_90", ep["steps_to_90"])
+                self.logger.record_mean("episode/reached_90", float(ep["steps_to_90"] is not None))
             self.state["steps"] = int(self.num_timesteps)
             self.state["wall_s"] = self.wall_s()
             if self.window:

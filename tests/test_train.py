@@ -9,7 +9,7 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.policies import load_policy
-from actexplore.train import TrainConfig, card_markdown, train
+from actexplore.train import EpisodeTracker, TrainConfig, card_markdown, train
 
 CARD_KEYS = {"config", "steps", "wall_s", "machine", "final_train_iou", "algorithm", "parameters", "model_bytes"}
 
@@ -53,6 +53,22 @@ def test_interrupted_training_keeps_its_last_checkpoint(tmp_path):
     assert not (out / "model.zip").exists()
     card = train(tiny(steps=1024), out, resume=True)
     assert card["steps"] >= 1024 and (out / "model.zip").is_file()
+
+
+def test_steps_to_90_is_where_the_iou_crossed_90_not_the_episode_length():
+    from stable_baselines3.common.monitor import Monitor
+
+    from actexplore.policies.heuristic import HeuristicPolicy
+
+    env, policy, tracker = Monitor(ExplorationEnv("sphere", iou_stop=0.97, horizon=3000)), HeuristicPolicy(seed=0), EpisodeTracker(1)
+    obs, info = env.reset(seed=0)
+    ious, finished = [], []
+    while not finished:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+        ious.append(info["iou"])
+        finished = tracker.step([terminated or truncated], [info])
+    first_90 = next(i + 1 for i, iou in enumerate(ious) if iou >= 0.9)
+    assert finished[0]["steps_to_90"] == first_90 < finished[0]["length"] == len(ious)
 
 
 def test_imitation_reports_its_phase_then_ppo(tmp_path):
