@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +162,18 @@ def load_object(name: str | Path, objects_dir: Path | None = None, scale: float 
     return ObjectSpec(short, "ycb", _placed(mesh), path=folder / "mesh.obj", meta=meta)
 
 
+@lru_cache(maxsize=1)
+def _generated_rows() -> tuple[dict, ...]:
+    """The catalog rows of the primitives and procedural shapes (built once: about 0.2 s of meshing)."""
+    from actexplore.shapes import SHAPES, VALIDATION_SHAPES, shape  # shapes imports this module
+
+    meshes = [(name, "primitive", primitive_mesh(name)) for name in PRIMITIVES]
+    meshes += [(name, "shape", shape(name).mesh) for name in SHAPES]
+    meshes += [(name, "validation", shape(name).mesh) for name in VALIDATION_SHAPES]
+    return tuple(dict(name=name, source=source, area_cm2=mesh.area * 1e4, extents_m=mesh.extents.tolist(), downloaded=True)
+                 for name, source, mesh in meshes)
+
+
 def catalog(objects_dir: Path | None = None) -> list[dict]:
     """Rows for `actexplore objects list`: name, source, area_cm2, extents_m, downloaded.
 
@@ -169,16 +181,10 @@ def catalog(objects_dir: Path | None = None) -> list[dict]:
     shapes held out from training), `ycb`.
     """
     from actexplore.download import YCB_OBJECTS
-    from actexplore.shapes import SHAPES, VALIDATION_SHAPES, shape  # shapes imports this module
 
     objects_dir = Path(objects_dir) if objects_dir else default_objects_dir()
-    rows = []
+    rows = [{**row, "extents_m": list(row["extents_m"])} for row in _generated_rows()]
     present = set(list_ycb(objects_dir))
-    meshes = [(name, "primitive", primitive_mesh(name)) for name in PRIMITIVES]
-    meshes += [(name, "shape", shape(name).mesh) for name in SHAPES]
-    meshes += [(name, "validation", shape(name).mesh) for name in VALIDATION_SHAPES]
-    for name, source, mesh in meshes:
-        rows.append(dict(name=name, source=source, area_cm2=mesh.area * 1e4, extents_m=mesh.extents.tolist(), downloaded=True))
     for name in sorted(present | set(YCB_OBJECTS)):
         row = dict(name=name, source="ycb", area_cm2=None, extents_m=None, downloaded=name in present)
         meta_path = objects_dir / "ycb" / name / "meta.json"
