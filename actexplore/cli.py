@@ -126,6 +126,8 @@ def train(
                                    help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     coverage_reward: float = typer.Option(0.0, "--coverage-reward", min=0.0,
                                           help="add this reward per cm^2 of ground-truth surface a step covers first (not in the paper; 0 = the paper's reward)"),
+    warm_start: float = typer.Option(0.0, "--warm-start", min=0.0, max=1.0,
+                                     help="start this share of PPO episodes where the heuristic left 30-90 % IoU (not in the paper; 0 = from the first touch)"),
     bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
@@ -136,7 +138,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
-                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
                       steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,

@@ -46,6 +46,7 @@ class TrainConfig:
     horizon: int = 5000
     iou_stop: float | None = 0.9
     coverage_reward: float = 0.0  # reward per cm^2 of surface first covered, added to the paper's (0 = the paper's reward)
+    warm_start: float = 0.0  # share of PPO episodes that start where the heuristic left a partial coverage (see WarmStart)
     # PPO
     n_steps: int = 1024  # per env (METHOD.md)
     batch_size: int = 256
@@ -134,11 +135,48 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
         )
         if cfg.memory:
             env = MemoryObservation(env)
+        if cfg.warm_start > 0:
+            env = WarmStart(env, cfg.warm_start, seed=cfg.seed * 1000 + rank)
         env = Monitor(env)
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
 
     return _make
+
+
+class WarmStart(gym.Wrapper):
+    """Start a share of the episodes part-way: the heuristic explores first, and the episode begins where it stops.
+
+    With probability `share` a reset draws a target IoU uniformly in WARM_IOU and lets the heuristic run
+    (its steps are not returned, and their rewards are dropped) until the target or WARM_MAX_STEPS. The
+    env's reward memory, step counter and the episode memory keep those steps, so the learner starts with
+    the near surface already covered and only trips to the rest pay. Training only: it needs the IoU.
+    """
+
+    def __init__(self, env: gym.Env, share: float, seed: int):
+        super().__init__(env)
+        self.share = share
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, **kwargs):
+        from actexplore.policies.heuristic import HeuristicPolicy
+
+        obs, info = self.env.reset(**kwargs)
+        if self.rng.random() >= self.share:
+            return obs, info
+        target = self.rng.uniform(*WARM_IOU)
+        teacher = HeuristicPolicy(seed=int(self.rng.integers(2**31)))
+        for _ in range(WARM_MAX_STEPS):
+            if info["iou"] >= target:
+                break
+            obs, _, terminated, truncated, info = self.env.step(teacher.act(obs["tactile"] if isinstance(obs, dict) else obs, info))
+            if terminated or truncated:
+                return self.env.reset(**kwargs)
+        return obs, info
+
+
+WARM_IOU = (0.3, 0.9)  # the range of the heuristic's coverage a warm start begins from
+WARM_MAX_STEPS = 3000
 
 
 def make_vec_env(cfg: TrainConfig):
@@ -198,7 +236,7 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
     try:
         if tick is not None:
             tick(0, 0)
-        env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon}), 0)()
+        env = make_env_fn(TrainConfig.from_dict({**asdict(cfg), "horizon": cfg.bc_horizon, "warm_start": 0.0}), 0)()
         extractor = PooledDepth(env.observation_space, cfg.pool)
         with torch.no_grad():
             while len(actions) < steps:
@@ -543,7 +581,7 @@ def card_markdown(card: dict) -> str:
     ]
     cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "bc_steps", "bc_epochs"):
+                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "warm_start", "bc_steps", "bc_epochs"):
         if key not in cfg:
             continue
         lines.append(f"| {key} | {cfg[key]} |")

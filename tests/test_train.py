@@ -151,3 +151,17 @@ def test_cli_train_refuses_memory_with_lstm(tmp_path):
 
     result = CliRunner().invoke(app, ["train", "--state", "depth", "--lstm", "--memory", "--out", str(tmp_path / "x")])
     assert result.exit_code != 0 and "--memory and --lstm do not combine" in result.output
+
+
+def test_warm_start_begins_where_the_heuristic_left_off():
+    from actexplore.train import WARM_IOU, WARM_MAX_STEPS, make_env_fn
+
+    warm = make_env_fn(tiny(memory=True, warm_start=1.0, horizon=5000, iou_stop=0.97), 0)()
+    for _ in range(3):
+        obs, info = warm.reset()
+        assert info["step"] > 0 and (info["iou"] >= WARM_IOU[0] or info["step"] == WARM_MAX_STEPS)
+        assert warm.unwrapped.steps == info["step"] and warm.get_wrapper_attr("memory").steps == info["step"]  # the memory kept them
+        obs, reward, *_ = warm.step(0)
+        assert warm.unwrapped.steps == info["step"] + 1
+    cold = make_env_fn(tiny(memory=True, warm_start=0.0), 0)()
+    assert cold.reset()[1]["step"] == 0
