@@ -119,6 +119,8 @@ class TrainingCreate(Strict):
     gamma: float | None = Field(None, ge=0.0, le=1.0, description="PPO's discount factor (default 0.99)")
     coverage_reward: float | None = Field(None, ge=0.0, le=100.0, description=(
         "reward per cm^2 of surface a step covers first, added to the method's reward (default 0: the paper's reward)"))
+    warm_start: float | None = Field(None, ge=0.0, le=1.0, description=(
+        "share of PPO episodes that start where the heuristic left 30-90 % IoU (default 0: every episode from the first touch)"))
 
     @model_validator(mode="after")
     def _memory_or_lstm(self) -> "TrainingCreate":
