@@ -527,7 +527,7 @@ def train(
         episodes=state.get("episodes", 0),
         final_train_iou=state.get("mean_iou"),
         final_train_steps_to_90=state.get("mean_steps_to_90"),
-        final_window=f"mean over the last 20 training episodes ({_stop_label(cfg.iou_stop)})",
+        final_window=f"mean over the last 20 training episodes ({_stop_label(cfg.iou_stop)}{_warm_label(cfg.warm_start)})",
         pretraining=state.get("bc"),
         status=status,
         resumed=resume,
@@ -544,6 +544,12 @@ def train(
 
 def _stop_label(iou_stop: float | None) -> str:
     return "no IoU stop" if iou_stop is None else f"{100 * iou_stop:.0f} % IoU stop on"
+
+
+def _warm_label(warm_start: float) -> str:
+    if not warm_start:
+        return ""
+    return f"; {100 * warm_start:.0f} % of them warm-started, their IoU including the heuristic's coverage"
 
 
 def write_card(card: dict, out: Path) -> None:

@@ -153,7 +153,7 @@ def test_cli_train_refuses_memory_with_lstm(tmp_path):
     assert result.exit_code != 0 and "--memory and --lstm do not combine" in result.output
 
 
-def test_warm_start_begins_where_the_heuristic_left_off():
+def test_warm_start_begins_where_the_heuristic_left_off(tmp_path):
     from actexplore.train import WARM_IOU, WARM_MAX_STEPS, make_env_fn
 
     warm = make_env_fn(tiny(memory=True, warm_start=1.0, horizon=5000, iou_stop=0.97), 0)()
@@ -165,3 +165,5 @@ def test_warm_start_begins_where_the_heuristic_left_off():
         assert warm.unwrapped.steps == info["step"] + 1
     cold = make_env_fn(tiny(memory=True, warm_start=0.0), 0)()
     assert cold.reset()[1]["step"] == 0
+    card = train(tiny(warm_start=0.5, steps=512), tmp_path / "warm")
+    assert card["config"]["warm_start"] == 0.5 and "50 % of them warm-started" in card["final_window"]
