@@ -160,6 +160,7 @@ class WarmStart(gym.Wrapper):
 
     def reset(self, **kwargs):
         from actexplore.policies.heuristic import HeuristicPolicy
+        from actexplore.policies.memory import tactile_state
 
         obs, info = self.env.reset(**kwargs)
         if self.rng.random() >= self.share:
@@ -169,7 +170,7 @@ class WarmStart(gym.Wrapper):
         for _ in range(WARM_MAX_STEPS):
             if info["iou"] >= target:
                 break
-            obs, _, terminated, truncated, info = self.env.step(teacher.act(obs["tactile"] if isinstance(obs, dict) else obs, info))
+            obs, _, terminated, truncated, info = self.env.step(teacher.act(tactile_state(obs), info))
             if terminated or truncated:
                 return self.env.reset(**kwargs)
         return obs, info
@@ -229,6 +230,7 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
     episode and at the end; an exception it raises stops the roll-out (the env is closed, nothing is returned).
     """
     from actexplore.policies.heuristic import HeuristicPolicy
+    from actexplore.policies.memory import tactile_state
 
     feats, actions, returns = [], [], []
     episode = 0
@@ -244,7 +246,7 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
                 obs, info = env.reset(seed=cfg.seed * 1000 + episode)
                 rewards = []
                 while True:
-                    action = policy.act(obs["tactile"] if cfg.memory else obs, info)
+                    action = policy.act(tactile_state(obs), info)
                     feats.append(extractor(batch_of_one(obs)).numpy()[0].astype(np.float16))
                     actions.append(action)
                     obs, reward, term, trunc, info = env.step(action)

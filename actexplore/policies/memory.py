@@ -191,6 +191,11 @@ def memory_space(tactile: gym.spaces.Box) -> gym.spaces.Dict:
     return gym.spaces.Dict({"tactile": tactile, "memory": gym.spaces.Box(-1.0, 1.0, (MEMORY_FEATURES,), np.float32)})
 
 
+def tactile_state(obs: np.ndarray | dict) -> np.ndarray:
+    """The encoded tactile state of an observation, with or without memory (see `memory_space`)."""
+    return obs["tactile"] if isinstance(obs, dict) else obs
+
+
 class MemoryObservation(gym.Wrapper):
     """Adds the ExplorationMemory features to an ExplorationEnv's observation (see `memory_space`)."""
 
