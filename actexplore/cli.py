@@ -140,9 +140,6 @@ def train(
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
                      checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
-    cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
-                      steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
-                      **{k: v for k, v in overrides.items() if v is not None})
     try:
         from actexplore.env.config import make_config
         from actexplore.env.reward import REWARDS
@@ -151,8 +148,9 @@ def train(
         make_config(preset)
         if state not in STATES or reward not in REWARDS:
             raise ValueError(f"state must be one of {', '.join(STATES)} and reward one of {', '.join(REWARDS)}")
-        if memory and lstm:
-            raise ValueError("--memory and --lstm do not combine: the LSTM is the recurrent model's own memory")
+        cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
+                          steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
+                          **{k: v for k, v in overrides.items() if v is not None})
     except ValueError as exc:
         fail(str(exc))
     bar = None  # PPO's bar, opened at its first step (after the imitation bar, with --bc-steps)

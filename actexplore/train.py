@@ -65,6 +65,10 @@ class TrainConfig:
     bc_horizon: int = 1500  # steps per demonstration episode
     objects_dir: str | None = None
 
+    def __post_init__(self):
+        if self.memory and self.lstm:
+            raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
+
     @property
     def effective_learning_rate(self) -> float:
         if self.learning_rate is not None:

@@ -144,13 +144,18 @@ def test_cli_train_smoke(tmp_path):
     assert card["config"]["gamma"] == 0.995 and "| gamma | 0.995 |" in (out / "card.md").read_text()
     assert np.isfinite(json.loads((out / "card.json").read_text())["wall_s"])
 
-def test_cli_train_refuses_memory_with_lstm(tmp_path):
+
+def test_memory_with_lstm_is_refused_by_the_config_and_the_cli(tmp_path):
     from typer.testing import CliRunner
 
     from actexplore.cli import app
+    from actexplore.train import TrainConfig
 
+    with pytest.raises(ValueError, match="memory and lstm do not combine"):
+        TrainConfig(state="depth", lstm=True, memory=True)
     result = CliRunner().invoke(app, ["train", "--state", "depth", "--lstm", "--memory", "--out", str(tmp_path / "x")])
-    assert result.exit_code != 0 and "--memory and --lstm do not combine" in result.output
+    assert result.exit_code != 0 and "memory and lstm do not combine" in result.output
+    assert not (tmp_path / "x").exists()
 
 
 def test_warm_start_begins_where_the_heuristic_left_off(tmp_path):
