@@ -1,4 +1,4 @@
-"""Benchmark of the environment step on one core: step vs raycast, late vs early steps."""
+"""Benchmark of the environment step on one core: step vs raycast, late vs early steps, and the policy's own time."""
 
 from __future__ import annotations
 
@@ -10,25 +10,30 @@ import numpy as np
 from actexplore.env import ExplorationEnv
 from actexplore.env.actions import TOUCH_RECOVERY
 from actexplore.objects import ObjectSpec
-from actexplore.policies import RandomPolicy
+from actexplore.policies import load_policy
 
 WINDOW = 500  # steps in the early and the late window
 
 
-def bench_env(obj: ObjectSpec, steps: int = 5000, seed: int = 0) -> dict:
-    """Times one `steps`-long random-policy episode on `obj`, pinned to one core.
+def bench_env(obj: ObjectSpec, steps: int = 5000, seed: int = 0, policy: str = "random") -> dict:
+    """Times one `steps`-long episode of `policy` (a `load_policy` name) on `obj`, pinned to one core.
 
     A step that leaves the workspace is followed by touch recovery instead of a reset, so the
-    coverage state keeps growing for the whole episode. Times are medians in milliseconds.
+    coverage state keeps growing for the whole episode. Times are medians in milliseconds:
+    `step_ms` is env.step alone, `act_ms` the policy's choice, `steps_per_s` counts both.
     """
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    explorer = load_policy(policy, seed)
     env = ExplorationEnv(obj, state="tts", reward="amb", iou_stop=None, horizon=steps)
-    policy = RandomPolicy(seed)
     obs, info = env.reset(seed=seed)
-    step_s, poses, left = np.empty(steps), [], False
+    step_s, act_s, poses, left = np.empty(steps), np.empty(steps), [], False
     for i in range(steps):
-        action = TOUCH_RECOVERY if left else policy.act(obs, info)
+        start = time.perf_counter()
+        action = explorer.act(obs, info)  # always asked, so a policy's memory sees every step
+        act_s[i] = time.perf_counter() - start
+        if left:
+            action = TOUCH_RECOVERY
         poses.append(env.last_contact_pose if action == TOUCH_RECOVERY else None)
         start = time.perf_counter()
         obs, _, _, _, info = env.step(action)
@@ -45,22 +50,24 @@ def bench_env(obj: ObjectSpec, steps: int = 5000, seed: int = 0) -> dict:
     step_ms, ray_ms = 1e3 * np.median(step_s), 1e3 * np.median(ray_s)
     early, late = np.median(step_s[:WINDOW]), np.median(step_s[-WINDOW:])
     return {
+        "policy": policy,
         "steps": steps,
         "step_ms": round(float(step_ms), 4),
         "raycast_ms": round(float(ray_ms), 4),
+        "act_ms": round(float(1e3 * np.median(act_s)), 4),
         "step_over_raycast": round(float(step_ms / ray_ms), 3),
         "late_over_early": round(float(late / early), 3),
-        "steps_per_s": round(float(1.0 / np.median(step_s)), 1),
+        "steps_per_s": round(float(1.0 / np.median(step_s + act_s)), 1),
         "final_iou": round(float(info["iou"]), 4),
     }
 
 
 def format_report(report: dict[str, dict]) -> str:
     """A plain-text table of `bench_env` results keyed by object name."""
-    lines = [f"{'object':<10} {'step ms':>8} {'raycast ms':>10} {'step/ray':>9} {'late/early':>10} {'steps/s':>8}"]
+    lines = [f"{'object':<10} {'step ms':>8} {'raycast ms':>10} {'step/ray':>9} {'late/early':>10} {'act ms':>7} {'steps/s':>8}"]
     for name, r in report.items():
         lines.append(
             f"{name:<10} {r['step_ms']:>8.3f} {r['raycast_ms']:>10.3f} {r['step_over_raycast']:>9.2f} "
-            f"{r['late_over_early']:>10.2f} {r['steps_per_s']:>8.0f}"
+            f"{r['late_over_early']:>10.2f} {r['act_ms']:>7.3f} {r['steps_per_s']:>8.0f}"
         )
     return "\n".join(lines)

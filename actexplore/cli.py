@@ -310,12 +310,14 @@ def objects_download(
 def bench(
     steps: int = typer.Option(5000, "--steps", min=1000, help="length of the measured episode"),
     objects: str = typer.Option("banana,sphere", "--objects"),
+    policy: str = typer.Option("random", "--policy", help="explorer of the timed episode (its act() is timed too)"),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
     serve: bool = typer.Option(False, "--serve", help="benchmark the dashboard instead (benchmarks/bench_serve.py)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
-    """Median env.step time against the raycast alone, and late against early steps, on one core."""
+    """Median env.step time against the raycast alone, late against early steps, and the policy's act(), on one core."""
     from actexplore.bench import bench_env, format_report
+    from actexplore.policies import PolicyError
     from actexplore.shapes import load_shape_or_object
 
     if serve:
@@ -327,8 +329,8 @@ def bench(
         raise typer.Exit(subprocess.call([sys.executable, str(script), "--object", objects.split(",")[0], *extra]))
 
     try:
-        report = {name: bench_env(load_shape_or_object(name, objects_dir), steps) for name in objects.split(",")}
-    except ObjectError as exc:
+        report = {name: bench_env(load_shape_or_object(name, objects_dir), steps, policy=policy) for name in objects.split(",")}
+    except (ObjectError, PolicyError) as exc:
         fail(str(exc))
     typer.echo(json.dumps(report, indent=1) if as_json else format_report(report))
 

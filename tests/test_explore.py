@@ -119,6 +119,13 @@ def test_error_mid_run_keeps_the_data(tmp_path):
 
 def test_bench_reports_the_documented_fields():
     report = bench_env(load_object("sphere"), steps=1000)
-    for key in ("step_ms", "raycast_ms", "step_over_raycast", "late_over_early", "steps_per_s"):
+    for key in ("step_ms", "raycast_ms", "act_ms", "step_over_raycast", "late_over_early", "steps_per_s"):
         assert report[key] > 0
     assert report["step_over_raycast"] == pytest.approx(report["step_ms"] / report["raycast_ms"], rel=0.01)
+
+
+def test_bench_times_a_learned_policy_with_the_env():
+    report = bench_env(load_object("sphere"), steps=1000, policy="bundled:amb-tts-mem")
+    assert report["policy"] == "bundled:amb-tts-mem" and report["act_ms"] > 0 and report["final_iou"] > 0.5
+    # each step's time with the policy exceeds the step alone, so its median rate is below the env's
+    assert report["steps_per_s"] < 1e3 / report["step_ms"]
