@@ -29,17 +29,17 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+visits`/`+nav` suffixes (actexplore.policies), or None."""
+    """The row of `spec` = a listed policy plus `+tilt`/`+visits`/`+nav` suffixes (actexplore.policies), or None."""
     from actexplore import policies
 
-    base = spec
-    while base.endswith((policies.NAV_SUFFIX, policies.VISITS_SUFFIX)):
-        base = base.removesuffix(policies.NAV_SUFFIX).removesuffix(policies.VISITS_SUFFIX)
-    if base == spec:
+    base, suffixes = policies.split_suffixes(spec)
+    if not suffixes:
         return None
     row = next((r for r in rows if r["id"] == base), None)
-    suffixes = spec[len(base):]
-    if row is None or (policies.VISITS_SUFFIX in suffixes and row["kind"] == "builtin"):  # +visits: learned models only
+    learned_only = any(s in suffixes for s in policies.LEARNED_SUFFIXES)
+    if row is None or (learned_only and row["kind"] == "builtin"):  # +tilt, +visits: learned models only
+        return None
+    if policies.NAV_SUFFIX in suffixes.removesuffix(policies.NAV_SUFFIX):  # +nav goes last (load_policy)
         return None
     path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path
     return dict(row, id=spec, name=row["name"] + suffixes, path=path, default=False)

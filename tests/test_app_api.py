@@ -49,6 +49,9 @@ def test_health_objects_models(server):
     navigated = server.client.get("/api/models/bundled:amb-tts-bc+visits+nav").json()  # any listed policy plus suffixes
     assert navigated["kind"] == "bundled" and navigated["state"] == "tts" and navigated["name"] == "amb-tts-bc+visits+nav"
     assert server.client.get("/api/models/heuristic+visits").status_code == 404  # the visit penalty needs a learned model
+    assert server.client.get("/api/models/bundled:amb-tts-mem+tilt+nav").json()["name"] == "amb-tts-mem+tilt+nav"
+    assert server.client.get("/api/models/heuristic+tilt").status_code == 404  # so does the novelty tilt
+    assert server.client.get("/api/models/bundled:amb-tts-mem+nav+tilt").status_code == 404  # +nav goes last
     assert server.client.get("/docs").status_code == 200
     spec = server.client.get("/openapi.json").json()
     assert "/api/sessions/{session_id}/mesh" in spec["paths"]

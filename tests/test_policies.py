@@ -123,6 +123,28 @@ def test_visit_penalty_discounts_moves_back_to_visited_poses():
         load_policy("heuristic+visits")
 
 
+def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
+    from actexplore.policies import NOVELTY_TILT
+    from actexplore.policies.learned import SLIDES
+
+    tilted, plain = load_policy("bundled:amb-tts-mem+tilt", seed=0), load_policy("bundled:amb-tts-mem", seed=0)
+    assert tilted.novelty_tilt == NOVELTY_TILT and plain.novelty_tilt == 0
+    env = ExplorationEnv("cube", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    ratio = tilted._weighted(obs, info) / plain._weighted(obs, info)
+    novelty = tilted.features[:12]
+    assert novelty[SLIDES].max() > 0  # at the first touch some slide leads onto unobserved surface
+    assert np.allclose(ratio[SLIDES], np.exp(NOVELTY_TILT * novelty[SLIDES]))
+    assert np.allclose(np.delete(ratio, SLIDES), 1.0)
+    env.close()
+    with pytest.raises(PolicyError, match="needs a model trained with memory"):
+        load_policy("bundled:amb-tts-bc+tilt")
+    with pytest.raises(PolicyError, match="learned models only"):
+        load_policy("heuristic+tilt")
+    with pytest.raises(PolicyError, match="goes last"):
+        load_policy("bundled:amb-tts-mem+nav+tilt")
+
+
 def test_learned_policy_never_moves_out_of_the_workspace():
     """Moves that would leave the workspace rank last and are never taken (METHOD.md's robot rule)."""
     policy = load_policy(DEFAULT_POLICY, seed=0)

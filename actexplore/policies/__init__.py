@@ -1,6 +1,7 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
-model.zip. Suffixes: `<model>+visits` adds the visit penalty to a learned model (LearnedPolicy), and
-`<policy>+nav` wraps any policy in the ProbeNavigator; both: `bundled:amb-tts-mem+visits+nav`."""
+model.zip. Suffixes: `<model>+tilt` adds the novelty tilt to a learned model with memory and `<model>+visits` the
+visit penalty (LearnedPolicy), and `<policy>+nav` wraps any policy in the ProbeNavigator; all three:
+`bundled:amb-tts-mem+tilt+visits+nav`."""
 
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from actexplore.policies.navigator import ProbeNavigator
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem"  # the best bundled policy in docs/learning.md
 
-NAV_SUFFIX, VISITS_SUFFIX = "+nav", "+visits"
+NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX = "+nav", "+visits", "+tilt"
+LEARNED_SUFFIXES = (TILT_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
+NOVELTY_TILT = 1.5  # k of `+tilt`, tried on two validation shapes (docs/learning.md, eleventh session)
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -40,7 +43,7 @@ def list_models() -> list[dict]:
 
 def policy_state(spec: str) -> str | None:
     """The state encoding (depth | tta | tts) a learned policy was trained on, None for the baselines."""
-    path = _model_path(spec.removesuffix(NAV_SUFFIX).removesuffix(VISITS_SUFFIX))
+    path = _model_path(split_suffixes(spec)[0])
     if path is None:
         return None
     card = path.parent / "card.json"
@@ -65,27 +68,37 @@ def _model_path(spec: str) -> Path | None:
     return None
 
 
+def split_suffixes(spec: str) -> tuple[str, str]:
+    """(base policy, its suffixes): `bundled:amb-tts-mem+tilt+nav` -> (`bundled:amb-tts-mem`, `+tilt+nav`)."""
+    base = spec
+    while base.endswith((NAV_SUFFIX, *LEARNED_SUFFIXES)):
+        base = base.rsplit("+", 1)[0]
+    return base, spec[len(base):]
+
+
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+visits` and `+nav` suffixes as in the module doc."""
     if spec.endswith(NAV_SUFFIX):
         return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
-    visits = spec.endswith(VISITS_SUFFIX)
-    base = spec.removesuffix(VISITS_SUFFIX)
+    base, suffixes = split_suffixes(spec)
+    if NAV_SUFFIX in suffixes:
+        raise PolicyError(f"{NAV_SUFFIX} goes last, after {' and '.join(LEARNED_SUFFIXES)}: not {spec!r}")
     if base in POLICY_FACTORIES:
-        if visits:
-            raise PolicyError(f"{VISITS_SUFFIX} applies to learned models only, not to {base!r}")
+        if suffixes:
+            raise PolicyError(f"{suffixes} applies to learned models only, not to {base!r}")
         return POLICY_FACTORIES[base](seed)
     path = _model_path(base)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
         return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None,
-                             visit_penalty=VISIT_PENALTY if visits else 0.0)
-    except Exception as exc:  # a corrupt or foreign zip
+                             visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
+                             novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0)
+    except Exception as exc:  # a corrupt or foreign zip, or +tilt on a model without memory
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 

@@ -16,6 +16,8 @@ from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.memory import ExplorationMemory, pose_key
 from actexplore.sim.sensor import COLS
 
+SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt favours
+
 
 class LearnedPolicy(Policy):
     """A trained model. `rank` orders the 13 actions by the policy's probabilities, best first.
@@ -28,6 +30,10 @@ class LearnedPolicy(Policy):
     exp(-c * visits), visits being how often this episode's sensor has been at the pose that move
     leads to (the heuristic's pose key: the gel centre on a 4 mm grid and the gel's direction).
 
+    `novelty_tilt` k > 0 (a model with memory only) multiplies the probability of each move along the gel's face
+    (+-y, +-z) by exp(k * novelty), novelty being the memory's own feature for that move: the share of the gel's
+    footprint, 1-3 moves ahead, away from every observed point. It favours sliding onto unobserved surface.
+
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
     from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
@@ -38,7 +44,7 @@ class LearnedPolicy(Policy):
     """
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
-                 visit_penalty: float = 0.0, feasible_only: bool = True):
+                 visit_penalty: float = 0.0, novelty_tilt: float = 0.0, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -51,8 +57,11 @@ class LearnedPolicy(Policy):
         self.card = json.loads(card.read_text()) if card.is_file() else {}
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
-        self.visit_penalty, self.feasible_only = visit_penalty, feasible_only
+        self.visit_penalty, self.novelty_tilt, self.feasible_only = visit_penalty, novelty_tilt, feasible_only
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
+        if novelty_tilt > 0 and self.memory is None:
+            raise ValueError(f"the novelty tilt needs a model trained with memory; {self.path} has none")
+        self.features: np.ndarray | None = None  # the memory's (43,) features at the last step
         self.reset()
 
     def reset(self) -> None:
@@ -89,7 +98,8 @@ class LearnedPolicy(Policy):
         if self.memory is not None:
             if info is None:
                 raise ValueError(f"{self.name} was trained with memory: its probabilities need the step's info")
-            obs_t = batch_of_one({"tactile": self.adapt(obs), "memory": self.memory.update(info)})
+            self.features = self.memory.update(info)
+            obs_t = batch_of_one({"tactile": self.adapt(obs), "memory": self.features})
         else:
             obs_t = batch_of_one(self.adapt(obs))
         if self.recurrent:
@@ -109,9 +119,9 @@ class LearnedPolicy(Policy):
 
     def _weighted(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """(13,) the model's probabilities, without the infeasible moves (`feasible_only`) and times the
-        visit penalty when it is on (see the class doc)."""
+        novelty tilt and the visit penalty when they are on (see the class doc)."""
         probs = self.probabilities(obs, info)
-        if "pose" not in info or (self.visit_penalty <= 0 and not self.feasible_only):
+        if "pose" not in info or (self.visit_penalty <= 0 and self.novelty_tilt <= 0 and not self.feasible_only):
             return probs
         pose = np.asarray(info["pose"])
         key = pose_key(pose)
@@ -128,6 +138,8 @@ class LearnedPolicy(Policy):
                 feasible &= [bool(np.all(n[:3, 3] >= low) and np.all(n[:3, 3] <= high)) for n in nexts]
             if feasible.any():
                 probs = np.where(feasible, probs + 1e-12, 0.0)
+        if self.novelty_tilt > 0:
+            probs[SLIDES] *= np.exp(self.novelty_tilt * self.features[SLIDES])
         if self.visit_penalty > 0:
             self.visits[key] += 1
             visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])
