@@ -25,6 +25,7 @@ test: setup
 
 bench: setup
 	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore bench
+	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore bench --policy bundled:amb-tts-mem
 
 clean:
 	rm -rf .venv runs results
