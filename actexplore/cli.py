@@ -231,21 +231,28 @@ def evaluate(
             load_policy(spec, 0)
     except (ObjectError, PolicyError) as exc:
         fail(str(exc))
-    total = len(object_list) * len(policy_list) * seeds
-    bar = tqdm(total=total, desc="evaluate", unit="episode", dynamic_ncols=True)
+    bar = None  # opened once the evaluation knows how many episodes it reuses: its total is the episodes to run
+
+    def plan(reused: int, to_run: int) -> None:
+        nonlocal bar
+        bar = tqdm(total=to_run, desc=f"evaluate ({reused} reused)" if reused else "evaluate", unit="episode", dynamic_ncols=True)
 
     def progress(row: dict) -> None:
         bar.update(1)
         bar.set_postfix_str(f"{row['object']}/{row['policy']}/{row['seed']}: IoU {100 * row['iou']:.1f} %")
 
+    error = None
     try:
         run_evaluation(object_list, policy_list, seeds, steps, out, workers, keep_meshes,
                        str(objects_dir) if objects_dir else None, preset, progress, reuse=not fresh,
-                       reuse_from=[d for d in (reuse_from or "").split(",") if d])
+                       reuse_from=[d for d in (reuse_from or "").split(",") if d], on_plan=plan)
     except EvaluationError as exc:
-        bar.close()
-        fail(str(exc))
-    bar.close()
+        error = str(exc)
+    finally:
+        if bar is not None:
+            bar.close()
+    if error:
+        fail(error)
     typer.echo((out / "table.md").read_text())
     typer.echo(f"wrote {out / 'results.csv'}, {out / 'table.md'}, {out / 'iou_vs_steps.png'}")
 

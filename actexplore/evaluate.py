@@ -101,12 +101,15 @@ def evaluate(
     progress: Callable[[dict], None] | None = None,
     reuse: bool = True,
     reuse_from: Sequence[str | Path] = (),
+    on_plan: Callable[[int, int], None] | None = None,
 ) -> list[dict]:
     """Run every (object, policy, seed) episode in `workers` processes; write the outputs; return the rows.
 
     With `reuse`, episodes already in out/results.csv (same steps, with their curve) are kept, not rerun,
     so an interrupted evaluation continues and policies can be added to an existing one. `reuse_from`
-    names other evaluation folders whose matching episodes are taken over the same way.
+    names other evaluation folders whose matching episodes are taken over the same way. `on_plan(reused, to_run)`
+    is called once, before any episode runs, with the number of episodes reused and the number to run;
+    `progress(row)` then once per episode run.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,6 +123,8 @@ def evaluate(
                 rows.append(r)
                 done.add((r["object"], r["policy"], r["seed"]))
     jobs = [j for j in all_jobs if (j.object, j.policy, j.seed) not in done]
+    if on_plan:
+        on_plan(len(rows), len(jobs))
     workers = max(1, min(workers or os.cpu_count() or 1, max(len(jobs), 1)))
     failures: list[str] = []
 

@@ -68,18 +68,20 @@ def test_an_existing_evaluation_is_extended_not_rerun(run, tmp_path):
     out, rows = run
     copy = tmp_path / "copy"
     shutil.copytree(out, copy, ignore=shutil.ignore_patterns("meshes"))
-    calls = []
-    more = evaluate(["sphere", "cube"], ["random", "heuristic"], seeds=3, steps=60, out=copy, workers=1, progress=calls.append)
+    calls, plans = [], []
+    more = evaluate(["sphere", "cube"], ["random", "heuristic"], seeds=3, steps=60, out=copy, workers=1, progress=calls.append,
+                    on_plan=lambda reused, to_run: plans.append((reused, to_run)))
     assert len(more) == 12 and len(calls) == 4  # only seed 2 of each (object, policy) ran
+    assert plans == [(8, 4)]  # told before the run, so a progress bar counts only the 4 to run
     assert len(read_results(copy / "results.csv")) == 12
 
 
 def test_episodes_are_reused_from_other_folders(run, tmp_path):
     out, rows = run
-    calls = []
+    calls, plans = [], []
     merged = evaluate(["sphere"], ["random", "heuristic"], seeds=2, steps=60, out=tmp_path / "merged", workers=1,
-                      progress=calls.append, reuse_from=[out])
-    assert len(merged) == 4 and not calls
+                      progress=calls.append, reuse_from=[out], on_plan=lambda reused, to_run: plans.append((reused, to_run)))
+    assert len(merged) == 4 and not calls and plans == [(4, 0)]
     assert (tmp_path / "merged" / "table.md").is_file()
 
 
@@ -91,3 +93,16 @@ def test_a_failing_episode_is_named_and_the_others_are_kept(tmp_path):
     assert "1 of 2 episodes failed" in str(caught.value)
     rows = read_results(tmp_path / "results.csv")
     assert [(r["object"], r["policy"]) for r in rows] == [("sphere", "random")]
+
+
+def test_cli_progress_bar_counts_only_the_episodes_it_runs(tmp_path):
+    from typer.testing import CliRunner
+
+    from actexplore.cli import app
+
+    first = ["evaluate", "--objects", "sphere", "--policies", "random", "--seeds", "1", "--steps", "20", "--workers", "1"]
+    assert CliRunner().invoke(app, [*first, "--out", str(tmp_path / "a")]).exit_code == 0
+    again = CliRunner().invoke(app, ["evaluate", "--objects", "sphere", "--policies", "random", "--seeds", "2", "--steps", "20",
+                                     "--workers", "1", "--reuse-from", str(tmp_path / "a"), "--out", str(tmp_path / "b")])
+    assert again.exit_code == 0, again.output
+    assert "evaluate (1 reused)" in again.output and "1/1" in again.output  # one episode reused, one run
