@@ -36,10 +36,7 @@ def with_suffixes(rows: list[dict], spec: str) -> dict | None:
     if not suffixes:
         return None
     row = next((r for r in rows if r["id"] == base), None)
-    learned_only = any(s in suffixes for s in policies.LEARNED_SUFFIXES)
-    if row is None or (learned_only and row["kind"] == "builtin"):  # +tilt, +visits: learned models only
-        return None
-    if policies.NAV_SUFFIX in suffixes.removesuffix(policies.NAV_SUFFIX):  # +nav goes last (load_policy)
+    if row is None or policies.suffix_problem(spec, learned=row["kind"] != "builtin"):  # load_policy's own rules
         return None
     path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path
     return dict(row, id=spec, name=row["name"] + suffixes, path=path, default=False)

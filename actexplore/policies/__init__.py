@@ -76,17 +76,27 @@ def split_suffixes(spec: str) -> tuple[str, str]:
     return base, spec[len(base):]
 
 
+def suffix_problem(spec: str, learned: bool) -> str | None:
+    """Why the suffixes of `spec` do not apply to its base policy (`learned`: the base is a model), or None."""
+    base, suffixes = split_suffixes(spec)
+    options = suffixes.removesuffix(NAV_SUFFIX)
+    if NAV_SUFFIX in options:
+        return f"{NAV_SUFFIX} goes last, after {' and '.join(LEARNED_SUFFIXES)}: not {spec!r}"
+    if options and not learned:
+        return f"{options} applies to learned models only, not to {base!r}"
+    return None
+
+
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
     `+tilt`, `+visits` and `+nav` suffixes as in the module doc."""
     if spec.endswith(NAV_SUFFIX):
         return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
     base, suffixes = split_suffixes(spec)
-    if NAV_SUFFIX in suffixes:
-        raise PolicyError(f"{NAV_SUFFIX} goes last, after {' and '.join(LEARNED_SUFFIXES)}: not {spec!r}")
+    problem = suffix_problem(spec, learned=base not in POLICY_FACTORIES)
+    if problem:
+        raise PolicyError(problem)
     if base in POLICY_FACTORIES:
-        if suffixes:
-            raise PolicyError(f"{suffixes} applies to learned models only, not to {base!r}")
         return POLICY_FACTORIES[base](seed)
     path = _model_path(base)
     if path is None:
