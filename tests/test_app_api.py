@@ -52,6 +52,7 @@ def test_health_objects_models(server):
     assert server.client.get("/api/models/bundled:amb-tts-mem+tilt+nav").json()["name"] == "amb-tts-mem+tilt+nav"
     assert server.client.get("/api/models/heuristic+tilt").status_code == 404  # so does the novelty tilt
     assert server.client.get("/api/models/bundled:amb-tts-mem+nav+tilt").status_code == 404  # +nav goes last
+    assert server.client.get("/api/models/heuristic+nav+nav").status_code == 404  # as load_policy refuses it
     assert server.client.get("/docs").status_code == 200
     spec = server.client.get("/openapi.json").json()
     assert "/api/sessions/{session_id}/mesh" in spec["paths"]

@@ -143,6 +143,9 @@ def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
         load_policy("heuristic+tilt")
     with pytest.raises(PolicyError, match="goes last"):
         load_policy("bundled:amb-tts-mem+nav+tilt")
+    for twice in ("heuristic+nav+nav", "bundled:amb-tts-mem+tilt+tilt"):  # one navigator, one tilt
+        with pytest.raises(PolicyError, match="at most once"):
+            load_policy(twice)
 
 
 def test_learned_policy_never_moves_out_of_the_workspace():

@@ -79,9 +79,12 @@ def split_suffixes(spec: str) -> tuple[str, str]:
 def suffix_problem(spec: str, learned: bool) -> str | None:
     """Why the suffixes of `spec` do not apply to its base policy (`learned`: the base is a model), or None."""
     base, suffixes = split_suffixes(spec)
-    options = suffixes.removesuffix(NAV_SUFFIX)
-    if NAV_SUFFIX in options:
+    parts = ["+" + part for part in suffixes.split("+")[1:]]
+    if len(set(parts)) < len(parts):
+        return f"each suffix goes at most once: not {spec!r}"
+    if NAV_SUFFIX in parts[:-1]:
         return f"{NAV_SUFFIX} goes last, after {' and '.join(LEARNED_SUFFIXES)}: not {spec!r}"
+    options = suffixes.removesuffix(NAV_SUFFIX)
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
     return None
@@ -90,12 +93,12 @@ def suffix_problem(spec: str, learned: bool) -> str | None:
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
     `+tilt`, `+visits` and `+nav` suffixes as in the module doc."""
-    if spec.endswith(NAV_SUFFIX):
-        return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
     base, suffixes = split_suffixes(spec)
     problem = suffix_problem(spec, learned=base not in POLICY_FACTORIES)
     if problem:
         raise PolicyError(problem)
+    if spec.endswith(NAV_SUFFIX):
+        return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
     if base in POLICY_FACTORIES:
         return POLICY_FACTORIES[base](seed)
     path = _model_path(base)
