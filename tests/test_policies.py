@@ -7,7 +7,7 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.objects import ObjectError, load_object
-from actexplore.policies import DEFAULT_POLICY, PolicyError, list_models, load_policy
+from actexplore.policies import DEFAULT_POLICY, PolicyError, list_models, load_policy, split_suffixes
 from actexplore.policies.learned import LearnedPolicy
 
 BUNDLED = [m["spec"] for m in list_models()]
@@ -16,7 +16,7 @@ BUNDLED = [m["spec"] for m in list_models()]
 def test_bundled_models_ship_with_cards_and_are_small():
     names = {m["name"] for m in list_models()}
     assert {"amb-tts", "amb-tta"} <= names
-    assert DEFAULT_POLICY in BUNDLED
+    assert split_suffixes(DEFAULT_POLICY)[0] in BUNDLED
     for m in list_models():
         card = m["card"]
         assert card["config"]["reward"] and card["steps"] > 0 and card["wall_s"] > 0 and "machine" in card

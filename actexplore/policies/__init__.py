@@ -14,12 +14,12 @@ from actexplore.policies.heuristic import HeuristicPolicy
 from actexplore.policies.navigator import ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_POLICY = "bundled:amb-tts-mem"  # the best bundled policy in docs/learning.md
+DEFAULT_POLICY = "bundled:amb-tts-mem+tilt"  # the best bundled policy in docs/learning.md (twelfth session)
 
 NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX = "+nav", "+visits", "+tilt"
 LEARNED_SUFFIXES = (TILT_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
-NOVELTY_TILT = 1.5  # k of `+tilt`, tried on two validation shapes (docs/learning.md, eleventh session)
+NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
