@@ -137,6 +137,9 @@ def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
     assert np.allclose(ratio[SLIDES], np.exp(NOVELTY_TILT * novelty[SLIDES]))
     assert np.allclose(np.delete(ratio, SLIDES), 1.0)
     env.close()
+    tilted, plain = load_policy("bundled:amb-tts-mem+tilt", seed=0), load_policy("bundled:amb-tts-mem", seed=0)
+    lifted = dict(info, touching=False)  # out of contact the footprint is all "new": no tilt
+    assert np.allclose(tilted._weighted(obs, lifted), plain._weighted(obs, lifted))
     with pytest.raises(PolicyError, match="needs a model trained with memory"):
         load_policy("bundled:amb-tts-bc+tilt")
     with pytest.raises(PolicyError, match="learned models only"):

@@ -32,7 +32,8 @@ class LearnedPolicy(Policy):
 
     `novelty_tilt` k > 0 (a model with memory only) multiplies the probability of each move along the gel's face
     (+-y, +-z) by exp(k * novelty), novelty being the memory's own feature for that move: the share of the gel's
-    footprint, 1-3 moves ahead, away from every observed point. It favours sliding onto unobserved surface.
+    footprint, 1-3 moves ahead, away from every observed point. It favours sliding onto unobserved surface, so it
+    acts only while the gel touches: out of contact every footprint is away from the observed points.
 
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
@@ -138,7 +139,7 @@ class LearnedPolicy(Policy):
                 feasible &= [bool(np.all(n[:3, 3] >= low) and np.all(n[:3, 3] <= high)) for n in nexts]
             if feasible.any():
                 probs = np.where(feasible, probs + 1e-12, 0.0)
-        if self.novelty_tilt > 0:
+        if self.novelty_tilt > 0 and info.get("touching"):  # out of contact the footprint is in free space: all "new"
             probs[SLIDES] *= np.exp(self.novelty_tilt * self.features[SLIDES])
         if self.visit_penalty > 0:
             self.visits[key] += 1
