@@ -30,6 +30,9 @@ def test_frontier_is_the_rim_of_the_observed_surface():
     closed, cut = VoxelMap(), VoxelMap()
     closed.add(ball)
     assert len(closed.update_frontier()) == 0  # all observed: no rim anywhere, whatever the curvature
+    assert not closed.changed
+    closed.add(ball[:10])
+    assert closed.changed  # the memory recomputes the frontier only after points are added
     cut.add(ball[ball[:, 0] < 0.02])
     rim = cut.update_frontier()
     assert len(rim) > 20 and np.all(rim[:, 0] > 0.015)  # only along the cut, at x = 0.02

@@ -61,6 +61,7 @@ class VoxelMap:
         self.occupied = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # voxels holding observed points
         self.seen = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # ... dilated by one voxel
         self.any_observed = False
+        self.changed = False  # points were added since the last update_frontier (which depends on `occupied` only)
         self.frontier: np.ndarray = np.empty((0, 3))
         # per frontier voxel: the surface normal there (unit, either sign) and the unit direction along the
         # surface away from the observed patch (zeros for a voxel with no neighbours to judge by)
@@ -82,7 +83,7 @@ class VoxelMap:
         if not len(idx):
             return
         self.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        self.any_observed = True
+        self.any_observed = self.changed = True
         for n in _NEIGHBOURS:
             near = idx + n
             self.seen[near[:, 0], near[:, 1], near[:, 2]] = True
@@ -105,6 +106,7 @@ class VoxelMap:
         A convex edge's centroid moves along the normal, so edges are not rims. Also sets
         `frontier_normals` and `frontier_outward` (F, 3).
         """
+        self.changed = False
         if not self.any_observed:
             self.frontier = self.frontier_normals = self.frontier_outward = np.empty((0, 3))
             return self.frontier
@@ -159,7 +161,7 @@ class ExplorationMemory:
             self.since_new = 0 if fresh else self.since_new + 1
         pose = np.asarray(info["pose"])
         self.visits[pose_key(pose)] += 1
-        if self.steps % FRONTIER_EVERY == 0 or not len(self.map.frontier):
+        if (self.steps % FRONTIER_EVERY == 0 or not len(self.map.frontier)) and self.map.changed:  # else it stays the same
             self.map.update_frontier()
         return self._compute(pose, info)
 
