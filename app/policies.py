@@ -29,7 +29,7 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+tilt`/`+visits`/`+nav` suffixes (actexplore.policies), or None."""
+    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+visits`/`+nav` suffixes (actexplore.policies), or None."""
     from actexplore import policies
 
     base, suffixes = policies.split_suffixes(spec)

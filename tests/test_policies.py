@@ -140,7 +140,7 @@ def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
     tilted, plain = load_policy("bundled:amb-tts-mem+tilt", seed=0), load_policy("bundled:amb-tts-mem", seed=0)
     lifted = dict(info, touching=False)  # out of contact the footprint is all "new": no tilt
     assert np.allclose(tilted._weighted(obs, lifted), plain._weighted(obs, lifted))
-    with pytest.raises(PolicyError, match="needs a model trained with memory"):
+    with pytest.raises(PolicyError, match="need a model trained with memory"):
         load_policy("bundled:amb-tts-bc+tilt")
     with pytest.raises(PolicyError, match="learned models only"):
         load_policy("heuristic+tilt")
@@ -149,6 +149,37 @@ def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
     for twice in ("heuristic+nav+nav", "bundled:amb-tts-mem+tilt+tilt"):  # one navigator, one tilt
         with pytest.raises(PolicyError, match="at most once"):
             load_policy(twice)
+
+
+def test_frontier_pull_heads_for_the_rim_across_covered_surface():
+    """Where no slide leads onto unobserved surface, the pull favours the slides towards the nearest rim."""
+    from actexplore.policies import FRONTIER_PULL
+    from actexplore.policies.learned import SLIDES
+    from actexplore.policies.memory import FRONTIER_DIRECTION
+    from actexplore.sim.sensor import GEL_CENTRE
+
+    env = ExplorationEnv("cube", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)
+    env.close()
+    pose = np.asarray(info["pose"])
+    gel, (_, y, z) = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3], pose[:3, :3].T
+    grid = np.linspace(-0.05, 0.05, 101)
+    a, b = (g.ravel() for g in np.meshgrid(grid, grid))
+    disc = (a + 0.01) ** 2 + b**2 < 0.04**2  # observed: a 4 cm disc in the gel's plane, its rim nearest along +y
+    covered = dict(info, new_points=gel + 0.001 * pose[:3, 0] + np.outer(a[disc], y) + np.outer(b[disc], z))
+    pulled, plain = load_policy("bundled:amb-tts-mem+pull", seed=0), load_policy("bundled:amb-tts-mem", seed=0)
+    assert pulled.frontier_pull == FRONTIER_PULL and plain.frontier_pull == 0
+    ratio = pulled._weighted(obs, covered) / plain._weighted(obs, covered)
+    assert pulled.features[SLIDES].max() == 0  # every slide stays on observed surface
+    _, toward_y, toward_z = pulled.features[FRONTIER_DIRECTION]
+    assert toward_y > 0.9
+    assert np.allclose(ratio[SLIDES], np.exp(FRONTIER_PULL * np.array([toward_y, -toward_y, toward_z, -toward_z])))
+    assert np.allclose(np.delete(ratio, SLIDES), 1.0)
+    pulled, plain = load_policy("bundled:amb-tts-mem+pull", seed=0), load_policy("bundled:amb-tts-mem", seed=0)
+    for unpulled in (info, dict(covered, touching=False)):  # new surface in reach, or out of contact: no pull
+        assert np.allclose(pulled._weighted(obs, unpulled), plain._weighted(obs, unpulled))
+    with pytest.raises(PolicyError, match="need a model trained with memory"):
+        load_policy("bundled:amb-tts-bc+pull")
 
 
 def test_learned_policy_never_moves_out_of_the_workspace():

@@ -1,7 +1,7 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
-model.zip. Suffixes: `<model>+tilt` adds the novelty tilt to a learned model with memory and `<model>+visits` the
-visit penalty (LearnedPolicy), and `<policy>+nav` wraps any policy in the ProbeNavigator; all three:
-`bundled:amb-tts-mem+tilt+visits+nav`."""
+model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the frontier pull to a learned model
+with memory, `<model>+visits` the visit penalty (LearnedPolicy), and `<policy>+nav` wraps any policy in the
+ProbeNavigator; all four: `bundled:amb-tts-mem+tilt+pull+visits+nav`."""
 
 from __future__ import annotations
 
@@ -16,10 +16,11 @@ from actexplore.policies.navigator import ProbeNavigator
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt"  # the best bundled policy in docs/learning.md (twelfth session)
 
-NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX = "+nav", "+visits", "+tilt"
-LEARNED_SUFFIXES = (TILT_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX = "+nav", "+visits", "+tilt", "+pull"
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
+FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -92,7 +93,7 @@ def suffix_problem(spec: str, learned: bool) -> str | None:
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     problem = suffix_problem(spec, learned=base not in POLICY_FACTORIES)
     if problem:
@@ -104,14 +105,15 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     path = _model_path(base)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
         return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None,
                              visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
-                             novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0)
-    except Exception as exc:  # a corrupt or foreign zip, or +tilt on a model without memory
+                             novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0,
+                             frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0)
+    except Exception as exc:  # a corrupt or foreign zip, or +tilt / +pull on a model without memory
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 

@@ -13,10 +13,11 @@ import torch
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy, step_sizes
-from actexplore.policies.memory import ExplorationMemory, pose_key
+from actexplore.policies.memory import FRONTIER_DIRECTION, ExplorationMemory, pose_key
 from actexplore.sim.sensor import COLS
 
-SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt favours
+SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt and the frontier pull favour
+NOTHING_NEW = 0.05  # the frontier pull acts while every slide's novelty is below this
 
 
 class LearnedPolicy(Policy):
@@ -35,6 +36,11 @@ class LearnedPolicy(Policy):
     footprint, 1-3 moves ahead, away from every observed point. It favours sliding onto unobserved surface, so it
     acts only while the gel touches: out of contact every footprint is away from the observed points.
 
+    `frontier_pull` p > 0 (a model with memory only) acts where the tilt finds nothing: while the gel touches and
+    every slide's novelty is below NOTHING_NEW, it multiplies each slide's probability by exp(p * c), c being the
+    component along that slide of the memory's unit direction to the nearest frontier voxel (the rim of the
+    observed surface). It heads across covered surface towards the rim.
+
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
     from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
@@ -45,7 +51,7 @@ class LearnedPolicy(Policy):
     """
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
-                 visit_penalty: float = 0.0, novelty_tilt: float = 0.0, feasible_only: bool = True):
+                 visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -58,10 +64,11 @@ class LearnedPolicy(Policy):
         self.card = json.loads(card.read_text()) if card.is_file() else {}
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
-        self.visit_penalty, self.novelty_tilt, self.feasible_only = visit_penalty, novelty_tilt, feasible_only
+        self.visit_penalty, self.novelty_tilt, self.frontier_pull = visit_penalty, novelty_tilt, frontier_pull
+        self.feasible_only = feasible_only
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
-        if novelty_tilt > 0 and self.memory is None:
-            raise ValueError(f"the novelty tilt needs a model trained with memory; {self.path} has none")
+        if (novelty_tilt > 0 or frontier_pull > 0) and self.memory is None:
+            raise ValueError(f"the novelty tilt and the frontier pull need a model trained with memory; {self.path} has none")
         self.features: np.ndarray | None = None  # the memory's (43,) features at the last step
         self.reset()
 
@@ -120,9 +127,10 @@ class LearnedPolicy(Policy):
 
     def _weighted(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """(13,) the model's probabilities, without the infeasible moves (`feasible_only`) and times the
-        novelty tilt and the visit penalty when they are on (see the class doc)."""
+        novelty tilt, the frontier pull and the visit penalty when they are on (see the class doc)."""
         probs = self.probabilities(obs, info)
-        if "pose" not in info or (self.visit_penalty <= 0 and self.novelty_tilt <= 0 and not self.feasible_only):
+        if "pose" not in info or (self.visit_penalty <= 0 and self.novelty_tilt <= 0 and self.frontier_pull <= 0
+                                  and not self.feasible_only):
             return probs
         pose = np.asarray(info["pose"])
         key = pose_key(pose)
@@ -141,6 +149,9 @@ class LearnedPolicy(Policy):
                 probs = np.where(feasible, probs + 1e-12, 0.0)
         if self.novelty_tilt > 0 and info.get("touching"):  # out of contact the footprint is in free space: all "new"
             probs[SLIDES] *= np.exp(self.novelty_tilt * self.features[SLIDES])
+        if self.frontier_pull > 0 and info.get("touching") and self.features[SLIDES].max() < NOTHING_NEW:
+            _, toward_y, toward_z = self.features[FRONTIER_DIRECTION]  # sensor frame; zeros while there is no frontier
+            probs[SLIDES] *= np.exp(self.frontier_pull * np.array([toward_y, -toward_y, toward_z, -toward_z]))
         if self.visit_penalty > 0:
             self.visits[key] += 1
             visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])

@@ -45,6 +45,7 @@ LOOKAHEAD = np.array([0.5, 0.3, 0.2])  # weights of the footprint's novelty 1, 2
 VISIT_SCALE = 5
 STALL_SCALE = 40
 MEMORY_FEATURES = 12 + 12 + N_ACTIONS + 4 + 2
+FRONTIER_DIRECTION = slice(12 + 12 + N_ACTIONS, 12 + 12 + N_ACTIONS + 3)  # the features' unit direction to the nearest frontier voxel
 
 
 def pose_key(pose: np.ndarray) -> tuple:
