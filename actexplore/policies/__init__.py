@@ -84,7 +84,7 @@ def suffix_problem(spec: str, learned: bool) -> str | None:
     if len(set(parts)) < len(parts):
         return f"each suffix goes at most once: not {spec!r}"
     if NAV_SUFFIX in parts[:-1]:
-        return f"{NAV_SUFFIX} goes last, after {' and '.join(LEARNED_SUFFIXES)}: not {spec!r}"
+        return f"{NAV_SUFFIX} goes last, after {', '.join(LEARNED_SUFFIXES[:-1])} and {LEARNED_SUFFIXES[-1]}: not {spec!r}"
     options = suffixes.removesuffix(NAV_SUFFIX)
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
