@@ -29,15 +29,19 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+visits`/`+nav` suffixes (actexplore.policies), or None."""
+    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+visits`/`+nav` suffixes (actexplore.policies);
+    None when its base is not listed; PolicyError naming the problem when the suffixes do not apply to it."""
     from actexplore import policies
 
     base, suffixes = policies.split_suffixes(spec)
-    if not suffixes:
+    row = next((r for r in rows if r["id"] == base), None) if suffixes else None
+    if row is None:
         return None
-    row = next((r for r in rows if r["id"] == base), None)
-    if row is None or policies.suffix_problem(spec, learned=row["kind"] != "builtin"):  # load_policy's own rules
-        return None
+    config = policies.model_config(row["path"]) if row["path"] else None
+    memory = bool(config.get("memory")) if config is not None else None
+    problem = policies.suffix_problem(spec, learned=row["kind"] != "builtin", memory=memory)  # load_policy's own rules
+    if problem:
+        raise policies.PolicyError(problem)
     path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path
     return dict(row, id=spec, name=row["name"] + suffixes, path=path, default=False)
 

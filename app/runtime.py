@@ -154,16 +154,20 @@ class Runtime:
 
     def resolve_model(self, name: str) -> dict:
         """The model row of a policy id or name, also with `+tilt`/`+pull`/`+visits`/`+nav` suffixes; NotFound when unknown."""
+        from actexplore.policies import PolicyError
         from app.policies import with_suffixes
 
         rows = self.models()
         for row in rows:
             if row["id"] == name or row["name"] == name:
                 return row
-        derived = with_suffixes(rows, name)
+        try:
+            derived = with_suffixes(rows, name)
+        except PolicyError as exc:
+            raise NotFound(f"unknown policy {name!r}: {exc}") from None
         if derived is not None:
             return derived
-        raise NotFound(f"unknown policy {name!r}; policies are {', '.join(m['id'] for m in self.models())}")
+        raise NotFound(f"unknown policy {name!r}; policies are {', '.join(m['id'] for m in rows)}")
 
     # -- sessions -------------------------------------------------------------------------------
 

@@ -48,11 +48,14 @@ def test_health_objects_models(server):
     assert [m["id"] for m in models if m["default"]] == [DEFAULT_POLICY]  # the dashboard starts with it
     navigated = server.client.get("/api/models/bundled:amb-tts-bc+visits+nav").json()  # any listed policy plus suffixes
     assert navigated["kind"] == "bundled" and navigated["state"] == "tts" and navigated["name"] == "amb-tts-bc+visits+nav"
-    assert server.client.get("/api/models/heuristic+visits").status_code == 404  # the visit penalty needs a learned model
     assert server.client.get("/api/models/bundled:amb-tts-mem+tilt+nav").json()["name"] == "amb-tts-mem+tilt+nav"
-    assert server.client.get("/api/models/heuristic+tilt").status_code == 404  # so does the novelty tilt
-    assert server.client.get("/api/models/bundled:amb-tts-mem+nav+tilt").status_code == 404  # +nav goes last
-    assert server.client.get("/api/models/heuristic+nav+nav").status_code == 404  # as load_policy refuses it
+    for spec, why in [("heuristic+visits", "learned models only"), ("heuristic+tilt", "learned models only"),
+                      ("bundled:amb-tts-mem+nav+tilt", "goes last"), ("heuristic+nav+nav", "at most once"),
+                      ("bundled:amb-tts-bc+pull", "need a model trained with memory")]:  # as load_policy refuses them
+        r = server.client.get(f"/api/models/{spec}")
+        assert r.status_code == 404 and why in r.json()["detail"], (spec, r.json())
+    r = server.client.post("/api/sessions", json=dict(object="sphere", policy="bundled:amb-tts-bc+tilt", steps=10))
+    assert r.status_code == 404 and "trained with memory" in r.json()["detail"]  # refused before a worker starts
     assert server.client.get("/docs").status_code == 200
     spec = server.client.get("/openapi.json").json()
     assert "/api/sessions/{session_id}/mesh" in spec["paths"]

@@ -45,10 +45,14 @@ def list_models() -> list[dict]:
 def policy_state(spec: str) -> str | None:
     """The state encoding (depth | tta | tts) a learned policy was trained on, None for the baselines."""
     path = _model_path(split_suffixes(spec)[0])
-    if path is None:
-        return None
-    card = path.parent / "card.json"
-    return json.loads(card.read_text()).get("config", {}).get("state") if card.is_file() else None
+    config = model_config(path) if path is not None else None
+    return config.get("state") if config is not None else None
+
+
+def model_config(path: str | Path) -> dict | None:
+    """The training config in the card beside a model.zip, None when it has no card."""
+    card = Path(path).parent / "card.json"
+    return json.loads(card.read_text()).get("config", {}) if card.is_file() else None
 
 
 def _model_path(spec: str) -> Path | None:
@@ -77,8 +81,9 @@ def split_suffixes(spec: str) -> tuple[str, str]:
     return base, spec[len(base):]
 
 
-def suffix_problem(spec: str, learned: bool) -> str | None:
-    """Why the suffixes of `spec` do not apply to its base policy (`learned`: the base is a model), or None."""
+def suffix_problem(spec: str, learned: bool, memory: bool | None = None) -> str | None:
+    """Why the suffixes of `spec` do not apply to its base policy, or None. `learned`: the base is a model;
+    `memory`: it was trained with memory (None: not known before loading it)."""
     base, suffixes = split_suffixes(spec)
     parts = ["+" + part for part in suffixes.split("+")[1:]]
     if len(set(parts)) < len(parts):
@@ -88,6 +93,8 @@ def suffix_problem(spec: str, learned: bool) -> str | None:
     options = suffixes.removesuffix(NAV_SUFFIX)
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
+    if memory is False and (TILT_SUFFIX in parts or PULL_SUFFIX in parts):
+        return f"{TILT_SUFFIX} and {PULL_SUFFIX} need a model trained with memory; {base!r} has none"
     return None
 
 
