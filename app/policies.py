@@ -37,8 +37,7 @@ def with_suffixes(rows: list[dict], spec: str) -> dict | None:
     row = next((r for r in rows if r["id"] == base), None) if suffixes else None
     if row is None:
         return None
-    config = policies.model_config(row["path"]) if row["path"] else None
-    memory = bool(config.get("memory")) if config is not None else None
+    memory = policies.model_memory(row["path"]) if row["path"] else None
     problem = policies.suffix_problem(spec, learned=row["kind"] != "builtin", memory=memory)  # load_policy's own rules
     if problem:
         raise policies.PolicyError(problem)

@@ -164,7 +164,7 @@ class Runtime:
         try:
             derived = with_suffixes(rows, name)
         except PolicyError as exc:
-            raise NotFound(f"unknown policy {name!r}: {exc}") from None
+            raise NotFound(f"cannot use policy {name!r}: {exc}") from None
         if derived is not None:
             return derived
         raise NotFound(f"unknown policy {name!r}; policies are {', '.join(m['id'] for m in rows)}")

@@ -55,6 +55,12 @@ def model_config(path: str | Path) -> dict | None:
     return json.loads(card.read_text()).get("config", {}) if card.is_file() else None
 
 
+def model_memory(path: str | Path) -> bool | None:
+    """Whether the model.zip at `path` was trained with memory, by its card; None when it has no card."""
+    config = model_config(path)
+    return bool(config.get("memory")) if config is not None else None
+
+
 def _model_path(spec: str) -> Path | None:
     if spec.startswith("bundled:"):
         name = spec.removeprefix("bundled:")
@@ -102,14 +108,15 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
     `+tilt`, `+pull`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
-    problem = suffix_problem(spec, learned=base not in POLICY_FACTORIES)
+    learned = base not in POLICY_FACTORIES
+    path = _model_path(base) if learned else None
+    problem = suffix_problem(spec, learned, memory=model_memory(path) if path is not None else None)
     if problem:
         raise PolicyError(problem)
     if spec.endswith(NAV_SUFFIX):
         return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
-    if base in POLICY_FACTORIES:
+    if not learned:
         return POLICY_FACTORIES[base](seed)
-    path = _model_path(base)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
         raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +visits, +nav)")
@@ -120,7 +127,7 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
                              visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
                              novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0,
                              frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0)
-    except Exception as exc:  # a corrupt or foreign zip, or +tilt / +pull on a model without memory
+    except Exception as exc:  # a corrupt or foreign zip, or +tilt / +pull on a model without memory and card
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 
