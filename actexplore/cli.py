@@ -122,6 +122,8 @@ def train(
     net: Optional[str] = typer.Option(None, "--net", help="hidden layer sizes, e.g. 128,64"),
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
+    keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints",
+                                          help="keep every checkpoint as checkpoints/step_<N>.zip, not only the last"),
     iou_stop: float = typer.Option(0.97, "--iou-stop", min=0.0, max=1.0,
                                    help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     coverage_reward: float = typer.Option(0.0, "--coverage-reward", min=0.0,
@@ -138,7 +140,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
-                     checkpoint_every=checkpoint_every, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     try:
         from actexplore.env.config import make_config

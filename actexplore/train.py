@@ -1,7 +1,8 @@
 """Train an explorer with PPO (or RecurrentPPO for depth+LSTM) on primitives, with checkpoints and a model card.
 
 One env process per core (SubprocVecEnv, forkserver) and one torch thread per process. The output
-folder holds `model.zip`, `card.json`, `card.md`, `checkpoints/last.zip` (+ `last.json`) and `tb/`
+folder holds `model.zip`, `card.json`, `card.md`, `checkpoints/last.zip` (+ `last.json`; with `keep_checkpoints`
+every checkpoint as `step_<N>.zip` too) and `tb/`
 (TensorBoard: episode/iou, episode/reward, episode/length, episode/steps_to_90).
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -60,6 +62,7 @@ class TrainConfig:
     pool: int = 4  # average-pool the depth image by this factor before the MLP (1 = raw pixels)
     lstm_hidden: int = 128
     checkpoint_every: int = 20_000  # steps
+    keep_checkpoints: bool = False  # also keep each checkpoint as checkpoints/step_<N>.zip (N = steps), not only last.zip
     bc_steps: int = 0  # >0: first imitate the heuristic for this many env steps (not counted in `steps`); the CLI's default is 50K
     bc_epochs: int = 10
     bc_horizon: int = 1500  # steps per demonstration episode
@@ -417,18 +420,21 @@ def _callback_class():
             return True
 
         def save_checkpoint(self) -> None:
-            save_checkpoint(self.model, self.out, self.state)
+            save_checkpoint(self.model, self.out, self.state, keep=self.cfg.keep_checkpoints)
             self._last_ckpt = self.num_timesteps
 
     return TrainMonitor
 
 
-def save_checkpoint(model, out: Path, state: dict) -> Path:
-    """Write checkpoints/last.zip and last.json atomically (a crash mid-write keeps the previous one)."""
+def save_checkpoint(model, out: Path, state: dict, keep: bool = False) -> Path:
+    """Write checkpoints/last.zip and last.json atomically (a crash mid-write keeps the previous one);
+    with `keep`, a copy as checkpoints/step_<state["steps"]>.zip too."""
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     tmp = ckpt / "last.tmp.zip"
     model.save(tmp)
+    if keep:
+        shutil.copyfile(tmp, ckpt / f"step_{state['steps']}.zip")
     os.replace(tmp, ckpt / "last.zip")
     (ckpt / "last.tmp.json").write_text(json.dumps(state, indent=1))
     os.replace(ckpt / "last.tmp.json", ckpt / "last.json")
@@ -510,11 +516,11 @@ def train(
         except BaseException:
             state["steps"] = int(model.num_timesteps)
             state["status"] = "interrupted"
-            save_checkpoint(model, out, state)
+            save_checkpoint(model, out, state, keep=cfg.keep_checkpoints)
             raise
         state["steps"] = int(model.num_timesteps)
         state["wall_s"] = callback.wall_s()
-        save_checkpoint(model, out, state)
+        save_checkpoint(model, out, state, keep=cfg.keep_checkpoints)
         model.save(out / "model.zip")
     finally:
         env.close()

@@ -23,16 +23,18 @@ def tiny(**kw) -> TrainConfig:
 
 def test_short_training_writes_a_loadable_model_and_card_and_resumes(tmp_path):
     out = tmp_path / "m"
-    card = train(tiny(), out)
+    card = train(tiny(keep_checkpoints=True), out)
     assert (out / "model.zip").is_file() and (out / "checkpoints" / "last.zip").is_file()
+    kept = sorted(p.name for p in (out / "checkpoints").glob("step_*.zip"))
+    assert kept == ["step_1024.zip", "step_512.zip"], kept
     saved = json.loads((out / "card.json").read_text())
     assert CARD_KEYS <= set(saved) and saved["steps"] >= 1024 and saved["config"]["state"] == "tts"
     assert "Hyperparameters" in (out / "card.md").read_text()
     assert list((out / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
-    policy = load_policy(str(out / "model.zip"), seed=0)
     env = ExplorationEnv("sphere", iou_stop=None, horizon=20)
     obs, info = env.reset(seed=0)
-    assert sorted(policy.rank(obs, info)) == list(range(13))
+    for model in (out / "model.zip", out / "checkpoints" / "step_512.zip"):
+        assert sorted(load_policy(str(model), seed=0).rank(obs, info)) == list(range(13))
     # resume to more steps
     card2 = train(tiny(steps=1536), out, resume=True)
     assert card2["resumed"] and card2["steps"] >= 1536 and card2["steps"] > card["steps"]
