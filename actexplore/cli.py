@@ -123,7 +123,8 @@ def train(
     pool: Optional[int] = typer.Option(None, "--pool", help="average-pool factor on the depth image (1 = raw)"),
     checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", help="steps between checkpoints"),
     keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints",
-                                          help="keep every checkpoint as checkpoints/step_<N>.zip, not only the last"),
+                                          help="keep every checkpoint as checkpoints/step_<N>.zip, not only the last "
+                                          "(a --resume keeps the choice of the run it continues)"),
     iou_stop: float = typer.Option(0.97, "--iou-stop", min=0.0, max=1.0,
                                    help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     coverage_reward: float = typer.Option(0.0, "--coverage-reward", min=0.0,

@@ -428,16 +428,16 @@ def _callback_class():
 
 def save_checkpoint(model, out: Path, state: dict, keep: bool = False) -> Path:
     """Write checkpoints/last.zip and last.json atomically (a crash mid-write keeps the previous one);
-    with `keep`, a copy as checkpoints/step_<state["steps"]>.zip too."""
+    with `keep`, then a copy as checkpoints/step_<state["steps"]>.zip (a failed copy leaves last.zip written)."""
     ckpt = out / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     tmp = ckpt / "last.tmp.zip"
     model.save(tmp)
-    if keep:
-        shutil.copyfile(tmp, ckpt / f"step_{state['steps']}.zip")
     os.replace(tmp, ckpt / "last.zip")
     (ckpt / "last.tmp.json").write_text(json.dumps(state, indent=1))
     os.replace(ckpt / "last.tmp.json", ckpt / "last.json")
+    if keep:
+        shutil.copyfile(ckpt / "last.zip", ckpt / f"step_{state['steps']}.zip")
     return ckpt / "last.zip"
 
 
