@@ -5,6 +5,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+import trimesh
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -14,8 +15,10 @@ from actexplore.env.actions import TOUCH_RECOVERY
 from actexplore.env.config import make_config
 from actexplore.env.reward import PoseActionCounts, RewardModel
 from actexplore.env.state import StateEncoder, tta_weights
+from actexplore.objects import OBJECT_CENTRE, ObjectSpec
 from actexplore.pose import axis_rotation, make_pose, pose_vector
 from actexplore.policies import RandomPolicy
+from actexplore.shapes import composite_parts
 
 T_S, R_S = 0.004, math.radians(15)
 
@@ -152,6 +155,17 @@ def test_first_touch_ends_in_contact(name):
     assert info["iou"] > 0
     # the approach came from +x with the gel facing world -x
     np.testing.assert_allclose(info["pose"][:3, 0], [-1, 0, 0], atol=1e-9)
+    env.close()
+
+
+def test_first_touch_reaches_an_object_whose_limb_blocks_the_centre_lines():
+    # composite 14's limb reaches out towards +x, so the housing meets it before the gel touches on the
+    # centre lines; the line through the object's +x-most point still touches
+    mesh = trimesh.boolean.union(composite_parts(14), engine="manifold")
+    mesh.apply_translation(OBJECT_CENTRE - mesh.bounds.mean(axis=0))
+    env = ExplorationEnv(ObjectSpec("limb-ahead", "primitive", mesh))
+    obs, info = env.reset(seed=0)
+    assert info["touching"] and info["iou"] > 0
     env.close()
 
 

@@ -233,11 +233,13 @@ class ExplorationEnv(gym.Env):
 
 def approach_lines(obj: ObjectSpec, count: int = 6) -> list[np.ndarray]:
     """(y, z) of first-touch lines along world x, best first: the object's centre if that line meets
-    the surface, then the (y, z) of surface points ever farther from the centre."""
+    the surface, then the (y, z) of surface points ever farther from the centre, and last the line through
+    the surface point farthest along +x. Nothing of the object lies beyond that point, so the housing cannot
+    meet the object before the gel does there (a part reaching out towards +x can block all the others)."""
     centre = obj.bounds.mean(axis=0)[1:]
     scene = raycasting_scene(obj.mesh)
     ray = np.array([[obj.bounds[1, 0] + 1.0, *centre, -1.0, 0.0, 0.0]], dtype=np.float32)
     lines = [centre] if np.isfinite(scene.cast_rays(o3d.core.Tensor(ray))["t_hit"].numpy()[0]) else []
     order = np.argsort(np.sum((obj.gt_points[:, 1:] - centre) ** 2, axis=1))
     picks = order[(np.linspace(0, 0.5, count) * (len(order) - 1)).astype(int)]
-    return lines + [obj.gt_points[i, 1:] for i in picks]
+    return lines + [obj.gt_points[i, 1:] for i in picks] + [obj.gt_points[np.argmax(obj.gt_points[:, 0]), 1:]]
