@@ -104,7 +104,9 @@ def composite_parts(index: int) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _composite(index: int) -> trimesh.Trimesh:
+def composite_mesh(index: int) -> trimesh.Trimesh:
+    """Composite `index` as one body: the union of `composite_parts(index)` (m). Indices past the eight
+    registered composites give more of the same kind."""
     return trimesh.boolean.union(composite_parts(index), engine="manifold")
 
 
@@ -129,7 +131,7 @@ def _tilted(index: int) -> trimesh.Trimesh:
 SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     **_PRIMITIVES,
     **{f"superquadric-{i}": partial(_superquadric, i) for i in range(6)},
-    **{f"composite-{i}": partial(_composite, i) for i in range(8)},
+    **{f"composite-{i}": partial(composite_mesh, i) for i in range(8)},
     **{f"tilted-{i}": partial(_tilted, i) for i in range(12)},
 }
 
@@ -153,7 +155,11 @@ def shape(name: str) -> ObjectSpec:
     """A procedural shape (training or validation) by name, placed at OBJECT_CENTRE."""
     if name not in ALL_SHAPES:
         raise ValueError(f"unknown procedural shape {name!r}; shapes are {', '.join(ALL_SHAPES)}")
-    mesh = ALL_SHAPES[name]()
+    return placed_shape(name, ALL_SHAPES[name]())
+
+
+def placed_shape(name: str, mesh: trimesh.Trimesh) -> ObjectSpec:
+    """A procedural mesh (m) as an object named `name`, moved so that its box is centred at OBJECT_CENTRE."""
     mesh.apply_translation(OBJECT_CENTRE - mesh.bounds.mean(axis=0))
     return ObjectSpec(name, "primitive", mesh)
 
@@ -186,4 +192,5 @@ def resolve_objects(names: list[str]) -> list:
     return [shape(n) if n in SHAPES else n for n in names]
 
 
-__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "check_trainable", "load_shape_or_object", "resolve_objects", "shape"]
+__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "check_trainable", "composite_mesh", "load_shape_or_object", "placed_shape",
+           "resolve_objects", "shape"]

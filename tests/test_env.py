@@ -5,7 +5,6 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-import trimesh
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -15,10 +14,9 @@ from actexplore.env.actions import TOUCH_RECOVERY
 from actexplore.env.config import make_config
 from actexplore.env.reward import PoseActionCounts, RewardModel
 from actexplore.env.state import StateEncoder, tta_weights
-from actexplore.objects import OBJECT_CENTRE, ObjectSpec
 from actexplore.pose import axis_rotation, make_pose, pose_vector
 from actexplore.policies import RandomPolicy
-from actexplore.shapes import composite_parts
+from actexplore.shapes import composite_mesh, placed_shape
 
 T_S, R_S = 0.004, math.radians(15)
 
@@ -161,9 +159,7 @@ def test_first_touch_ends_in_contact(name):
 def test_first_touch_reaches_an_object_whose_limb_blocks_the_centre_lines():
     # composite 14's limb reaches out towards +x, so the housing meets it before the gel touches on the
     # centre lines; the line through the object's +x-most point still touches
-    mesh = trimesh.boolean.union(composite_parts(14), engine="manifold")
-    mesh.apply_translation(OBJECT_CENTRE - mesh.bounds.mean(axis=0))
-    env = ExplorationEnv(ObjectSpec("limb-ahead", "primitive", mesh))
+    env = ExplorationEnv(placed_shape("composite-14", composite_mesh(14)))
     obs, info = env.reset(seed=0)
     assert info["touching"] and info["iou"] > 0
     env.close()
