@@ -125,6 +125,7 @@ def train(
     keep_checkpoints: bool = typer.Option(False, "--keep-checkpoints",
                                           help="keep every checkpoint as checkpoints/step_<N>.zip, not only the last "
                                           "(a --resume keeps the choice of the run it continues)"),
+    horizon: Optional[int] = typer.Option(None, "--horizon", min=1, help="steps per training episode (default 5000, the evaluation's length)"),
     iou_stop: float = typer.Option(0.97, "--iou-stop", min=0.0, max=1.0,
                                    help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     coverage_reward: float = typer.Option(0.0, "--coverage-reward", min=0.0,
@@ -141,7 +142,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
-                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, horizon=horizon, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     try:
         from actexplore.env.config import make_config

@@ -137,13 +137,14 @@ def test_cli_train_smoke(tmp_path):
     out = tmp_path / "cli"
     result = CliRunner().invoke(app, ["train", "--objects", "sphere", "--steps", "512", "--envs", "1", "--out", str(out),
                                       "--batch-size", "128", "--n-epochs", "1", "--checkpoint-every", "256",
-                                      "--bc-steps", "300", "--gamma", "0.995"])
+                                      "--bc-steps", "300", "--gamma", "0.995", "--horizon", "200"])
     assert result.exit_code == 0, result.output
     assert (out / "card.json").is_file()
     card = json.loads((out / "card.json").read_text())
     assert card["pretraining"]["bc_samples"] == 300 and card["config"]["learning_rate"] is None
     assert card["config"]["memory"] and card["config"]["iou_stop"] == 0.97  # the winning recipe's defaults
     assert card["config"]["gamma"] == 0.995 and "| gamma | 0.995 |" in (out / "card.md").read_text()
+    assert card["config"]["horizon"] == 200 and card["episodes"] >= 2  # 512 steps end at least two 200-step episodes
     assert np.isfinite(json.loads((out / "card.json").read_text())["wall_s"])
 
 
