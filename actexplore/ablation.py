@@ -48,9 +48,15 @@ def run_ablation(
     only: list[str] | None = None,
     objects_dir: str | None = None,
     log: Callable[[str], None] = print,
+    progress: Callable[[str, str, dict], None] = lambda name, event, data: None,
     **overrides,
 ) -> Path:
-    """Train and evaluate every configuration (skipping finished ones); returns the table path."""
+    """Train and evaluate every configuration (skipping finished ones); returns the table path.
+
+    `progress(name, event, data)` follows configuration `name`: event "train-start" (data: {"steps": total
+    training steps}), then "train" with each of `train`'s progress states; "evaluate-start" (data: {"reused",
+    "to_run"}: episodes), then "episode" with each finished episode's row.
+    """
     from actexplore.evaluate import evaluate
     from actexplore.train import TrainConfig, train
 
@@ -65,11 +71,15 @@ def run_ablation(
             log(f"train {name}: {plan['train_steps']} steps")
             cfg = TrainConfig(state=state, reward=reward, lstm=lstm, objects=list(train_objects), steps=plan["train_steps"],
                               envs=envs, objects_dir=objects_dir, bc_steps=0)  # pure PPO, as in the paper
-            train(cfg, model_dir, resume=(model_dir / "checkpoints" / "last.zip").is_file())
+            progress(name, "train-start", {"steps": plan["train_steps"]})
+            train(cfg, model_dir, resume=(model_dir / "checkpoints" / "last.zip").is_file(),
+                  progress=lambda st, name=name: progress(name, "train", st))
         card = json.loads((model_dir / "card.json").read_text())
         log(f"evaluate {name}: {plan['seeds']} seeds x {plan['eval_steps']} steps on {len(objects)} objects")
         rows = evaluate(list(objects), [str(model_dir / "model.zip")], plan["seeds"], plan["eval_steps"], out / "eval" / name,
-                        workers=workers, objects_dir=objects_dir)
+                        workers=workers, objects_dir=objects_dir,
+                        progress=lambda row, name=name: progress(name, "episode", row),
+                        on_plan=lambda reused, to_run, name=name: progress(name, "evaluate-start", {"reused": reused, "to_run": to_run}))
         results[name] = dict(card=card, iou={o: float(np.mean([r["iou"] for r in rows if r["object"] == o])) for o in objects})
     path = out / "table.md"
     path.write_text(ablation_markdown(results, objects, plan))

@@ -27,6 +27,61 @@ def fail(message: str) -> None:
     raise typer.Exit(2)
 
 
+class TrainingBars:
+    """Progress of one training run: a bar for the imitation phase (with --bc-steps), then PPO's bar
+    with the running mean episode IoU; call it with `train`'s progress states."""
+
+    def __init__(self, name: str, steps: int):
+        self.name, self.steps = name, steps
+        self.imitation = self.ppo = None  # each opened at its phase's first state
+        self.shown = 0  # PPO steps shown on the bar
+
+    def __call__(self, st: dict) -> None:
+        if st.get("phase") == "imitation":
+            if self.imitation is None:
+                self.imitation = tqdm(total=st["bc_total"], desc=f"{self.name} imitation", unit="step", dynamic_ncols=True, smoothing=0.05)
+            self.imitation.update(st["bc_step"] - self.imitation.n)
+            if st["bc_step"] >= st["bc_total"]:
+                self.imitation.set_postfix(fit_epoch=f"{st['bc_epoch']}/{st['bc_epochs']}")
+            return
+        if self.imitation is not None:
+            self.imitation.close()
+            self.imitation = None
+        done = min(st["steps"], self.steps)
+        if self.ppo is None:
+            self.ppo = tqdm(total=self.steps, desc=self.name, unit="step", dynamic_ncols=True, smoothing=0.05, initial=done)
+            self.shown = done
+        if done - self.shown >= 256 or done == self.steps:
+            self.ppo.update(done - self.shown)
+            self.shown = done
+            if st.get("mean_iou") is not None:
+                self.ppo.set_postfix(iou=f"{st['mean_iou']:.3f}", eps=st.get("episodes", 0))
+
+    def close(self) -> None:
+        for bar in (self.imitation, self.ppo):
+            if bar is not None:
+                bar.close()
+
+
+class EpisodeBar:
+    """Progress of an evaluation, one tick per episode with its IoU: `plan` opens it (evaluate's on_plan),
+    calling it with an episode's row ticks it."""
+
+    def __init__(self, name: str):
+        self.name, self.bar = name, None
+
+    def plan(self, reused: int, to_run: int) -> None:
+        self.bar = tqdm(total=to_run, desc=f"{self.name} ({reused} reused)" if reused else self.name, unit="episode", dynamic_ncols=True)
+
+    def __call__(self, row: dict) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix_str(f"{row['object']}/{row['policy']}/{row['seed']}: IoU {100 * row['iou']:.1f} %")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 @app.command()
 def explore(
     object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill), procedural shape (torus, vase) or a mesh file"),
@@ -157,49 +212,20 @@ def train(
                           **{k: v for k, v in overrides.items() if v is not None})
     except ValueError as exc:
         fail(str(exc))
-    bar = None  # PPO's bar, opened at its first step (after the imitation bar, with --bc-steps)
-    imitation = None
-    shown = {"n": 0}
-
-    def progress(st: dict) -> None:
-        nonlocal bar, imitation
-        if st.get("phase") == "imitation":
-            if imitation is None:
-                imitation = tqdm(total=st["bc_total"], desc=f"{out.name} imitation", unit="step", dynamic_ncols=True, smoothing=0.05)
-            imitation.update(st["bc_step"] - imitation.n)
-            if st["bc_step"] >= st["bc_total"]:
-                imitation.set_postfix(fit_epoch=f"{st['bc_epoch']}/{st['bc_epochs']}")
-            return
-        if imitation is not None:
-            imitation.close()
-            imitation = None
-        if bar is None:
-            bar = tqdm(total=steps, desc=out.name, unit="step", dynamic_ncols=True, smoothing=0.05, initial=min(st["steps"], steps))
-            shown["n"] = min(st["steps"], steps)
-        done = min(st["steps"], steps)
-        if done - shown["n"] >= 256 or done == steps:
-            bar.update(done - shown["n"])
-            shown["n"] = done
-            if st.get("mean_iou") is not None:
-                bar.set_postfix(iou=f"{st['mean_iou']:.3f}", eps=st.get("episodes", 0))
-
-    def close_bars() -> None:
-        for b in (imitation, bar):
-            if b is not None:
-                b.close()
+    bars = TrainingBars(out.name, steps)
 
     try:
-        card = run_training(cfg, out, resume=resume, progress=progress, command="actexplore " + " ".join(sys.argv[1:]))
+        card = run_training(cfg, out, resume=resume, progress=bars, command="actexplore " + " ".join(sys.argv[1:]))
     except KeyboardInterrupt:
-        close_bars()
+        bars.close()
         ckpt = out / "checkpoints" / "last.zip"
         typer.secho(f"interrupted: checkpoint kept at {ckpt} (resume with --resume)" if ckpt.is_file()
                     else "interrupted during imitation: no checkpoint was written", fg=typer.colors.YELLOW, err=True)
         raise typer.Exit(130)
     except (FileNotFoundError, ValueError) as exc:
-        close_bars()
+        bars.close()
         fail(str(exc))
-    close_bars()
+    bars.close()
     iou = card["final_train_iou"]
     typer.echo(f"trained {card['steps']} steps in {card['wall_min']} min; final training IoU "
                f"{'n/a' if iou is None else f'{100 * iou:.1f} %'}; wrote {out}")
@@ -235,26 +261,17 @@ def evaluate(
             load_policy(spec, 0)
     except (ObjectError, PolicyError) as exc:
         fail(str(exc))
-    bar = None  # opened once the evaluation knows how many episodes it reuses: its total is the episodes to run
-
-    def plan(reused: int, to_run: int) -> None:
-        nonlocal bar
-        bar = tqdm(total=to_run, desc=f"evaluate ({reused} reused)" if reused else "evaluate", unit="episode", dynamic_ncols=True)
-
-    def progress(row: dict) -> None:
-        bar.update(1)
-        bar.set_postfix_str(f"{row['object']}/{row['policy']}/{row['seed']}: IoU {100 * row['iou']:.1f} %")
+    bar = EpisodeBar("evaluate")
 
     error = None
     try:
         run_evaluation(object_list, policy_list, seeds, steps, out, workers, keep_meshes,
-                       str(objects_dir) if objects_dir else None, preset, progress, reuse=not fresh,
-                       reuse_from=[d for d in (reuse_from or "").split(",") if d], on_plan=plan)
+                       str(objects_dir) if objects_dir else None, preset, bar, reuse=not fresh,
+                       reuse_from=[d for d in (reuse_from or "").split(",") if d], on_plan=bar.plan)
     except EvaluationError as exc:
         error = str(exc)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     if error:
         fail(error)
     typer.echo((out / "table.md").read_text())
@@ -275,9 +292,25 @@ def ablation(
     """Reproduce the paper's ablation (TM/AM/AMB x depth/TTA/TTS, plus depth+LSTM); writes --out/table.md."""
     from actexplore.ablation import run_ablation
 
-    path = run_ablation(out, quick, only=only.split(",") if only else None, workers=workers,
-                        objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo,
-                        train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
+    bars: list = []  # the bars of the configuration in progress (TrainingBars, then EpisodeBar)
+
+    def progress(name: str, event: str, data: dict) -> None:
+        if event in ("train-start", "evaluate-start"):
+            for bar in bars:
+                bar.close()
+            bars[:] = [TrainingBars(f"train {name}", data["steps"])] if event == "train-start" else [EpisodeBar(f"evaluate {name}")]
+            if event == "evaluate-start":
+                bars[0].plan(data["reused"], data["to_run"])
+        else:
+            bars[0](data)
+
+    try:
+        path = run_ablation(out, quick, only=only.split(",") if only else None, workers=workers,
+                            objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo, progress=progress,
+                            train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
+    finally:
+        for bar in bars:
+            bar.close()
     typer.echo(path.read_text())
 
 
