@@ -290,27 +290,45 @@ def ablation(
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Reproduce the paper's ablation (TM/AM/AMB x depth/TTA/TTS, plus depth+LSTM); writes --out/table.md."""
-    from actexplore.ablation import run_ablation
+    from actexplore.ablation import ABLATION_OBJECTS, configurations, run_ablation
+    from actexplore.evaluate import EvaluationError
+    from actexplore.shapes import load_shape_or_object
 
-    bars: list = []  # the bars of the configuration in progress (TrainingBars, then EpisodeBar)
+    chosen = [c.strip() for c in only.split(",") if c.strip()] if only else None
+    known = [c[0] for c in configurations()]
+    if chosen and set(chosen) - set(known):
+        fail(f"unknown configuration(s) {', '.join(sorted(set(chosen) - set(known)))}; the configurations are {', '.join(known)}")
+    try:  # before any training: an evaluation object that is missing would fail only after it
+        for name in ABLATION_OBJECTS:
+            load_shape_or_object(name, objects_dir)
+    except ObjectError as exc:
+        fail(str(exc))
+    bar = None  # the configuration in progress: its TrainingBars, then its EpisodeBar
 
     def progress(name: str, event: str, data: dict) -> None:
-        if event in ("train-start", "evaluate-start"):
-            for bar in bars:
-                bar.close()
-            bars[:] = [TrainingBars(f"train {name}", data["steps"])] if event == "train-start" else [EpisodeBar(f"evaluate {name}")]
-            if event == "evaluate-start":
-                bars[0].plan(data["reused"], data["to_run"])
+        nonlocal bar
+        if event in ("train-start", "evaluate-start") and bar is not None:
+            bar.close()
+        if event == "train-start":
+            bar = TrainingBars(f"train {name}", data["steps"])
+        elif event == "evaluate-start":
+            bar = EpisodeBar(f"evaluate {name}")
+            bar.plan(data["reused"], data["to_run"])
         else:
-            bars[0](data)
+            bar(data)
 
+    error = None
     try:
-        path = run_ablation(out, quick, only=only.split(",") if only else None, workers=workers,
+        path = run_ablation(out, quick, only=chosen, workers=workers,
                             objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo, progress=progress,
                             train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
+    except EvaluationError as exc:
+        error = str(exc)
     finally:
-        for bar in bars:
+        if bar is not None:
             bar.close()
+    if error:
+        fail(error)
     typer.echo(path.read_text())
 
 
