@@ -53,13 +53,21 @@ def run_ablation(
 ) -> Path:
     """Train and evaluate every configuration (skipping finished ones); returns the table path.
 
-    `progress(name, event, data)` follows configuration `name`: event "train-start" (data: {"steps": total
+    An unknown name in `only` (ValueError) or a missing evaluation object (ObjectError) is refused
+    before any training. `progress(name, event, data)` follows configuration `name`: event "train-start" (data: {"steps": total
     training steps}), then "train" with each of `train`'s progress states; "evaluate-start" (data: {"reused",
     "to_run"}: episodes), then "episode" with each finished episode's row.
     """
     from actexplore.evaluate import evaluate
+    from actexplore.shapes import load_shape_or_object
     from actexplore.train import TrainConfig, train
 
+    known = [c[0] for c in configurations()]
+    unknown = sorted(set(only or ()) - set(known))
+    if unknown:
+        raise ValueError(f"unknown configuration(s) {', '.join(unknown)}; the configurations are {', '.join(known)}")
+    for name in objects:  # a missing object would otherwise fail only after the training
+        load_shape_or_object(name, objects_dir)
     plan = {**(QUICK if quick else FULL), **{k: v for k, v in overrides.items() if v is not None}}
     out = Path(out)
     results: dict[str, dict] = {}
@@ -73,13 +81,13 @@ def run_ablation(
                               envs=envs, objects_dir=objects_dir, bc_steps=0)  # pure PPO, as in the paper
             progress(name, "train-start", {"steps": plan["train_steps"]})
             train(cfg, model_dir, resume=(model_dir / "checkpoints" / "last.zip").is_file(),
-                  progress=lambda st, name=name: progress(name, "train", st))
+                  progress=lambda st: progress(name, "train", st))
         card = json.loads((model_dir / "card.json").read_text())
         log(f"evaluate {name}: {plan['seeds']} seeds x {plan['eval_steps']} steps on {len(objects)} objects")
         rows = evaluate(list(objects), [str(model_dir / "model.zip")], plan["seeds"], plan["eval_steps"], out / "eval" / name,
                         workers=workers, objects_dir=objects_dir,
-                        progress=lambda row, name=name: progress(name, "episode", row),
-                        on_plan=lambda reused, to_run, name=name: progress(name, "evaluate-start", {"reused": reused, "to_run": to_run}))
+                        progress=lambda row: progress(name, "episode", row),
+                        on_plan=lambda reused, to_run: progress(name, "evaluate-start", {"reused": reused, "to_run": to_run}))
         results[name] = dict(card=card, iou={o: float(np.mean([r["iou"] for r in rows if r["object"] == o])) for o in objects})
     path = out / "table.md"
     path.write_text(ablation_markdown(results, objects, plan))

@@ -290,19 +290,9 @@ def ablation(
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Reproduce the paper's ablation (TM/AM/AMB x depth/TTA/TTS, plus depth+LSTM); writes --out/table.md."""
-    from actexplore.ablation import ABLATION_OBJECTS, configurations, run_ablation
+    from actexplore.ablation import run_ablation
     from actexplore.evaluate import EvaluationError
-    from actexplore.shapes import load_shape_or_object
 
-    chosen = [c.strip() for c in only.split(",") if c.strip()] if only else None
-    known = [c[0] for c in configurations()]
-    if chosen and set(chosen) - set(known):
-        fail(f"unknown configuration(s) {', '.join(sorted(set(chosen) - set(known)))}; the configurations are {', '.join(known)}")
-    try:  # before any training: an evaluation object that is missing would fail only after it
-        for name in ABLATION_OBJECTS:
-            load_shape_or_object(name, objects_dir)
-    except ObjectError as exc:
-        fail(str(exc))
     bar = None  # the configuration in progress: its TrainingBars, then its EpisodeBar
 
     def progress(name: str, event: str, data: dict) -> None:
@@ -319,10 +309,10 @@ def ablation(
 
     error = None
     try:
-        path = run_ablation(out, quick, only=chosen, workers=workers,
+        path = run_ablation(out, quick, only=[c.strip() for c in only.split(",") if c.strip()] if only else None, workers=workers,
                             objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo, progress=progress,
                             train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
-    except EvaluationError as exc:
+    except (ValueError, EvaluationError) as exc:  # an unknown configuration or object (ObjectError), failed episodes
         error = str(exc)
     finally:
         if bar is not None:
