@@ -282,11 +282,11 @@ def evaluate(
 def ablation(
     out: Path = typer.Option(Path("results/ablation"), "--out"),
     quick: bool = typer.Option(False, "--quick", help="20K training steps, 1 seed x 1000 evaluation steps per configuration"),
-    train_steps: Optional[int] = typer.Option(None, "--train-steps"),
-    seeds: Optional[int] = typer.Option(None, "--seeds"),
-    eval_steps: Optional[int] = typer.Option(None, "--eval-steps"),
+    train_steps: Optional[int] = typer.Option(None, "--train-steps", min=1),
+    seeds: Optional[int] = typer.Option(None, "--seeds", min=1),
+    eval_steps: Optional[int] = typer.Option(None, "--eval-steps", min=1),
     only: Optional[str] = typer.Option(None, "--only", help="comma-separated configurations, e.g. tm-depth,amb-tts"),
-    workers: Optional[int] = typer.Option(None, "--workers"),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Reproduce the paper's ablation (TM/AM/AMB x depth/TTA/TTS, plus depth+LSTM); writes --out/table.md."""

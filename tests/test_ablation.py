@@ -38,10 +38,12 @@ def test_ablation_cli_trains_evaluates_writes_the_table_and_reuses_a_finished_ru
     assert (out / "table.md").read_text() == table
 
 
-def test_ablation_cli_refuses_an_unknown_configuration_and_missing_objects_before_training(tmp_path):
+def test_ablation_cli_refuses_an_unknown_configuration_missing_objects_and_zero_seeds_before_training(tmp_path):
     out = tmp_path / "ablation"
     unknown = CliRunner().invoke(app, ["ablation", "--only", "amb-tts,amb-rgb", "--out", str(out)])
     assert unknown.exit_code == 2 and "unknown configuration(s) amb-rgb" in unknown.output and "tm-depth" in unknown.output
     missing = CliRunner().invoke(app, ["ablation", "--only", "tm-depth", "--out", str(out), "--objects-dir", str(tmp_path / "empty")])
     assert missing.exit_code == 2 and "unknown object 'can'" in missing.output
+    no_seeds = CliRunner().invoke(app, ["ablation", "--only", "tm-depth", "--seeds", "0", "--out", str(out)])
+    assert no_seeds.exit_code == 2 and "--seeds" in no_seeds.output
     assert not out.exists()  # nothing was trained
