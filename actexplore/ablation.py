@@ -53,8 +53,8 @@ def run_ablation(
 ) -> Path:
     """Train and evaluate every configuration (skipping finished ones); returns the table path.
 
-    An unknown name in `only` (ValueError) or a missing evaluation object (ObjectError) is refused
-    before any training. `progress(name, event, data)` follows configuration `name`: event "train-start" (data: {"steps": total
+    An unknown name in `only`, a count below 1 (ValueError) or a missing evaluation object (ObjectError)
+    is refused before any training. `progress(name, event, data)` follows configuration `name`: event "train-start" (data: {"steps": total
     training steps}), then "train" with each of `train`'s progress states; "evaluate-start" (data: {"reused",
     "to_run"}: episodes), then "episode" with each finished episode's row.
     """
@@ -69,6 +69,8 @@ def run_ablation(
     for name in objects:  # a missing object would otherwise fail only after the training
         load_shape_or_object(name, objects_dir)
     plan = {**(QUICK if quick else FULL), **{k: v for k, v in overrides.items() if v is not None}}
+    if min(plan.values()) < 1:
+        raise ValueError(f"training steps, seeds and evaluation steps must each be at least 1, not {plan}")
     out = Path(out)
     results: dict[str, dict] = {}
     for name, reward, state, lstm in configurations():

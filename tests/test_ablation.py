@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
-from actexplore.ablation import ABLATION_OBJECTS, PAPER_ABLATION, configurations
+from actexplore.ablation import ABLATION_OBJECTS, PAPER_ABLATION, configurations, run_ablation
 from actexplore.cli import app
 
 
@@ -46,4 +47,6 @@ def test_ablation_cli_refuses_an_unknown_configuration_missing_objects_and_zero_
     assert missing.exit_code == 2 and "unknown object 'can'" in missing.output
     no_seeds = CliRunner().invoke(app, ["ablation", "--only", "tm-depth", "--seeds", "0", "--out", str(out)])
     assert no_seeds.exit_code == 2 and "--seeds" in no_seeds.output
+    with pytest.raises(ValueError, match="at least 1"):  # the library refuses it too
+        run_ablation(out, only=["tm-depth"], seeds=0)
     assert not out.exists()  # nothing was trained
