@@ -182,6 +182,40 @@ def test_frontier_pull_heads_for_the_rim_across_covered_surface():
         load_policy("bundled:amb-tts-bc+pull")
 
 
+def test_wall_climb_turns_the_gel_towards_the_wall_that_refused_a_slide():
+    """After a slide the world refused while the gel touched, `+climb` takes (and ranks first) the turn that tilts
+    the gel's face towards the surface ahead, unless that turn was refused from the same pose before."""
+    from actexplore.policies.learned import CLIMB
+    from actexplore.policies.memory import pose_key
+    from actexplore.shapes import shape
+
+    assert CLIMB == {2: 10, 3: 11, 4: 9, 5: 8}  # +y -> +rz, -y -> -rz, +z -> -ry, -z -> +ry
+    assert not load_policy("bundled:amb-tts-mem", seed=0).wall_climb
+    env = ExplorationEnv(shape("c-frame"), iou_stop=None, horizon=80)  # concave: its inner walls refuse slides
+    for choose in ("act", "rank"):
+        climber = load_policy("bundled:amb-tts-mem+climb", seed=0)
+        obs, info = env.reset(seed=0)
+        climber.reset()
+        refused_turns, climbs = set(), 0
+        for _ in range(80):
+            action = climber.act(obs, info) if choose == "act" else climber.rank(obs, info)[0]
+            key = pose_key(np.asarray(info["pose"]))
+            if info.get("refused") and info.get("touching") and info.get("action") in CLIMB:
+                turn = CLIMB[int(info["action"])]
+                assert action == turn or (key, turn) in refused_turns, (choose, info["action"], action)
+                climbs += action == turn
+            obs, _, terminated, truncated, info = env.step(action)
+            if info.get("refused"):
+                refused_turns.add((key, action))
+            if terminated or truncated:
+                break
+        assert climbs >= 1, choose
+    env.close()
+    assert load_policy("bundled:amb-tts-bc+climb", seed=0).wall_climb  # a model without memory climbs too
+    with pytest.raises(PolicyError, match="learned models only"):
+        load_policy("heuristic+climb")
+
+
 def test_learned_policy_never_moves_out_of_the_workspace():
     """Moves that would leave the workspace rank last and are never taken (METHOD.md's robot rule)."""
     policy = load_policy(DEFAULT_POLICY, seed=0)

@@ -1,7 +1,8 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
 model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the frontier pull to a learned model
-with memory, `<model>+visits` the visit penalty (LearnedPolicy), and `<policy>+nav` wraps any policy in the
-ProbeNavigator; all four: `bundled:amb-tts-mem+tilt+pull+visits+nav`."""
+with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model
+(LearnedPolicy), and `<policy>+nav` wraps any policy in the ProbeNavigator; all five:
+`bundled:amb-tts-mem+tilt+pull+climb+visits+nav`."""
 
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ from actexplore.policies.navigator import ProbeNavigator
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull"  # the best bundled policy in docs/learning.md (thirteenth session)
 
-NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX = "+nav", "+visits", "+tilt", "+pull"
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
@@ -106,7 +107,7 @@ def suffix_problem(spec: str, learned: bool, memory: bool | None = None) -> str 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
@@ -119,14 +120,15 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
         return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None,
                              visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
                              novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0,
-                             frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0)
+                             frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0,
+                             wall_climb=CLIMB_SUFFIX in suffixes)
     except Exception as exc:  # a corrupt or foreign zip, or +tilt / +pull on a model without memory and card
         raise PolicyError(f"could not load model {path}: {exc}") from None
 

@@ -18,6 +18,9 @@ from actexplore.sim.sensor import COLS
 
 SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt and the frontier pull favour
 NOTHING_NEW = 0.05  # the frontier pull acts while every slide's novelty is below this
+# the wall climb: a refused slide -> the turn that tilts the gel's face towards the surface ahead
+# (+y -> +rz, -y -> -rz, +z -> -ry, -z -> +ry; a turn about +y takes the gel normal towards -z)
+CLIMB = {2: 10, 3: 11, 4: 9, 5: 8}
 
 
 class LearnedPolicy(Policy):
@@ -41,6 +44,11 @@ class LearnedPolicy(Policy):
     component along that slide of the memory's unit direction to the nearest frontier voxel (the rim of the
     observed surface). It heads across covered surface towards the rim.
 
+    `wall_climb` acts where a slide cannot go on: when the world refused a slide while the gel touched (the
+    housing met a surface rising ahead, as at a concave junction), the next move is the turn that tilts the gel's
+    face towards that surface (CLIMB), unless the world refused that turn from this pose key before. `rank`
+    puts it first.
+
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
     from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
@@ -51,7 +59,8 @@ class LearnedPolicy(Policy):
     """
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
-                 visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, feasible_only: bool = True):
+                 visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, wall_climb: bool = False,
+                 feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -65,7 +74,7 @@ class LearnedPolicy(Policy):
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
         self.visit_penalty, self.novelty_tilt, self.frontier_pull = visit_penalty, novelty_tilt, frontier_pull
-        self.feasible_only = feasible_only
+        self.wall_climb, self.feasible_only = wall_climb, feasible_only
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
         if (novelty_tilt > 0 or frontier_pull > 0) and self.memory is None:
             raise ValueError(f"the novelty tilt and the frontier pull need a model trained with memory; {self.path} has none")
@@ -158,12 +167,26 @@ class LearnedPolicy(Policy):
             probs = probs * np.exp(-self.visit_penalty * visits)
         return probs
 
+    def _climb(self, info: dict) -> int | None:
+        """The wall climb's turn after this step's refused slide (see the class doc), or None; call after `_weighted`,
+        which records the refusal."""
+        action = info.get("action")
+        if not (self.wall_climb and info.get("refused") and info.get("touching") and action in CLIMB):
+            return None
+        turn = CLIMB[int(action)]
+        return None if (pose_key(np.asarray(info["pose"])), turn) in self.refused else turn
+
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         probs = self._weighted(obs, info)
-        return [int(a) for a in np.argsort(-probs, kind="stable")]
+        order = [int(a) for a in np.argsort(-probs, kind="stable")]
+        climb = self._climb(info)
+        return order if climb is None else [climb] + [a for a in order if a != climb]
 
     def act(self, obs: np.ndarray, info: dict) -> int:
         probs = self._weighted(obs, info)
+        climb = self._climb(info)
+        if climb is not None:
+            return climb
         if not self.stochastic:
             return int(np.argmax(probs))
         probs = probs / probs.sum()
