@@ -21,6 +21,11 @@ app.add_typer(objects_app, name="objects")
 ObjectsDir = typer.Option(None, "--objects-dir", help="objects directory (default: $ACTEXPLORE_OBJECTS or the user cache)")
 
 
+def comma_list(text: str) -> list[str]:
+    """The names in a comma-separated option, stripped, empty ones dropped: "can, drill," -> ["can", "drill"]."""
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
 def fail(message: str) -> None:
     """Print an error a person can act on and exit with status 2."""
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
@@ -207,7 +212,7 @@ def train(
         make_config(preset)
         if state not in STATES or reward not in REWARDS:
             raise ValueError(f"state must be one of {', '.join(STATES)} and reward one of {', '.join(REWARDS)}")
-        cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=[o.strip() for o in objects.split(",") if o.strip()],
+        cfg = TrainConfig(state=state, reward=reward, lstm=lstm, memory=memory, preset=preset, objects=comma_list(objects),
                           steps=steps, envs=envs, seed=seed, objects_dir=str(objects_dir) if objects_dir else None,
                           **{k: v for k, v in overrides.items() if v is not None})
     except ValueError as exc:
@@ -252,8 +257,8 @@ def evaluate(
     from actexplore.policies import PolicyError, load_policy
     from actexplore.shapes import load_shape_or_object
 
-    object_list = [o.strip() for o in objects.split(",") if o.strip()]
-    policy_list = [p.strip() for p in policies.split(",") if p.strip()]
+    object_list = comma_list(objects)
+    policy_list = comma_list(policies)
     try:
         for name in object_list:
             load_shape_or_object(name, objects_dir)
@@ -309,7 +314,7 @@ def ablation(
 
     error = None
     try:
-        path = run_ablation(out, quick, only=[c.strip() for c in only.split(",") if c.strip()] if only else None, workers=workers,
+        path = run_ablation(out, quick, only=comma_list(only) if only else None, workers=workers,
                             objects_dir=str(objects_dir) if objects_dir else None, log=typer.echo, progress=progress,
                             train_steps=train_steps, seeds=seeds, eval_steps=eval_steps)
     except (ValueError, EvaluationError) as exc:  # an unknown configuration or object (ObjectError), failed episodes
