@@ -212,6 +212,11 @@ def test_wall_climb_turns_the_gel_towards_the_wall_that_refused_a_slide():
         assert climbs >= 1, choose
     env.close()
     assert load_policy("bundled:amb-tts-bc+climb", seed=0).wall_climb  # a model without memory climbs too
+    free = LearnedPolicy(climber.path, seed=0, wall_climb=True, feasible_only=False)  # refusals still count for the climb
+    blocked = dict(info, refused=True, touching=True)
+    assert free.rank(obs, dict(blocked, action=4))[0] == CLIMB[4]
+    free.rank(obs, dict(blocked, action=CLIMB[4]))  # the world refused that turn from this pose
+    assert free.rank(obs, dict(blocked, action=4))[0] != CLIMB[4]
     with pytest.raises(PolicyError, match="learned models only"):
         load_policy("heuristic+climb")
 

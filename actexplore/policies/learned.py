@@ -138,18 +138,19 @@ class LearnedPolicy(Policy):
         """(13,) the model's probabilities, without the infeasible moves (`feasible_only`) and times the
         novelty tilt, the frontier pull and the visit penalty when they are on (see the class doc)."""
         probs = self.probabilities(obs, info)
-        if "pose" not in info or (self.visit_penalty <= 0 and self.novelty_tilt <= 0 and self.frontier_pull <= 0
-                                  and not self.feasible_only):
+        if "pose" not in info:
             return probs
         pose = np.asarray(info["pose"])
         key = pose_key(pose)
+        if info.get("refused") and info.get("action") is not None:
+            self.refused.add((key, int(info["action"])))  # read by `feasible_only` and the wall climb
+        if self.visit_penalty <= 0 and self.novelty_tilt <= 0 and self.frontier_pull <= 0 and not self.feasible_only:
+            return probs
         if info.get("touching"):
             self.last_contact_pose = pose
         nexts = [apply_action(pose, a, *step_sizes(info)) for a in range(TOUCH_RECOVERY)]
         nexts.append(pose if self.last_contact_pose is None else self.last_contact_pose)
         if self.feasible_only:
-            if info.get("refused") and info.get("action") is not None:
-                self.refused.add((key, int(info["action"])))
             feasible = np.array([(key, a) not in self.refused for a in range(N_ACTIONS)])
             if "workspace" in info:
                 low, high = np.asarray(info["workspace"])
