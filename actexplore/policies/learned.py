@@ -84,7 +84,7 @@ class LearnedPolicy(Policy):
     def reset(self) -> None:
         self._lstm_states = None
         self._episode_start = np.ones((1,), dtype=bool)
-        self.visits: dict[tuple, int] = defaultdict(int)
+        self.visits: dict[tuple, int] = defaultdict(int)  # pose key -> visits, for a model without memory
         self.refused: set[tuple] = set()  # (pose key, action) pairs the world refused
         self.last_contact_pose: np.ndarray | None = None
         if self.memory is not None:
@@ -163,8 +163,10 @@ class LearnedPolicy(Policy):
             _, toward_y, toward_z = self.features[FRONTIER_DIRECTION]  # sensor frame; zeros while there is no frontier
             probs[SLIDES] *= np.exp(self.frontier_pull * np.array([toward_y, -toward_y, toward_z, -toward_z]))
         if self.visit_penalty > 0:
-            self.visits[key] += 1
-            visits = np.array([self.visits.get(pose_key(n), 0) for n in nexts])
+            if self.memory is None:  # a model with memory counts the visits in it
+                self.visits[key] += 1
+            counts = self.visits if self.memory is None else self.memory.visits
+            visits = np.array([counts.get(pose_key(n), 0) for n in nexts])
             probs = probs * np.exp(-self.visit_penalty * visits)
         return probs
 
