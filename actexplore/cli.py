@@ -190,6 +190,8 @@ def train(
                                    help="end a training episode at this surface IoU (METHOD.md: 0.9; 1 = only at the horizon)"),
     coverage_reward: float = typer.Option(0.0, "--coverage-reward", min=0.0,
                                           help="add this reward per cm^2 of ground-truth surface a step covers first (not in the paper; 0 = the paper's reward)"),
+    coverage_bonus: Optional[float] = typer.Option(None, "--coverage-bonus", min=0.0,
+                                                   help="pay this / steps once, when the IoU first passes 90 % (the reference code's 50000; default: the preset's, 0 in paper)"),
     warm_start: float = typer.Option(0.0, "--warm-start", min=0.0, max=1.0,
                                      help="start this share of PPO episodes where the heuristic left 30-90 % IoU (not in the paper; 0 = from the first touch)"),
     bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
@@ -202,7 +204,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
-                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, horizon=horizon, iou_stop=iou_stop, coverage_reward=coverage_reward, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, horizon=horizon, iou_stop=iou_stop, coverage_reward=coverage_reward, coverage_bonus=coverage_bonus, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     try:
         from actexplore.env.config import make_config

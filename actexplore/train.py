@@ -48,6 +48,7 @@ class TrainConfig:
     horizon: int = 5000
     iou_stop: float | None = 0.9
     coverage_reward: float = 0.0  # reward per cm^2 of surface first covered, added to the paper's (0 = the paper's reward)
+    coverage_bonus: float | None = None  # one-off reward / steps when IoU first passes 90 % (None: the preset's; reference 50,000)
     warm_start: float = 0.0  # share of PPO episodes that start where the heuristic left a partial coverage (see WarmStart)
     # PPO
     n_steps: int = 1024  # per env (METHOD.md)
@@ -139,6 +140,7 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
             horizon=cfg.horizon,
             iou_stop=cfg.iou_stop,
             coverage_reward=cfg.coverage_reward,
+            **({} if cfg.coverage_bonus is None else {"coverage_bonus": cfg.coverage_bonus}),
         )
         if cfg.memory:
             env = MemoryObservation(env)
@@ -599,7 +601,7 @@ def card_markdown(card: dict) -> str:
     ]
     cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "warm_start", "bc_steps", "bc_epochs"):
+                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "coverage_bonus", "warm_start", "bc_steps", "bc_epochs"):
         if key not in cfg:
             continue
         lines.append(f"| {key} | {cfg[key]} |")

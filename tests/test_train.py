@@ -175,3 +175,21 @@ def test_warm_start_begins_where_the_heuristic_left_off(tmp_path):
     assert cold.reset()[1]["step"] == 0
     card = train(tiny(warm_start=0.5, steps=512), tmp_path / "warm")
     assert card["config"]["warm_start"] == 0.5 and "50 % of them warm-started" in card["final_window"]
+
+
+def test_coverage_bonus_reaches_the_training_env():
+    from actexplore.policies.heuristic import HeuristicPolicy
+    from actexplore.train import make_env_fn
+
+    assert make_env_fn(tiny(preset="reference"), 0)().unwrapped.config.coverage_bonus == 50_000.0  # None: the preset's
+    env = make_env_fn(tiny(coverage_bonus=1000.0, iou_stop=None, horizon=3000), 0)()
+    assert env.unwrapped.config.coverage_bonus == 1000.0
+    plain = make_env_fn(tiny(iou_stop=None, horizon=3000), 0)()
+    policy = HeuristicPolicy(seed=0)
+    (obs, info), _ = env.reset(seed=0), plain.reset(seed=0)
+    while info["iou"] < 0.9:
+        action = policy.act(obs, info)
+        obs, reward, _, truncated, info = env.step(action)
+        plain_reward = plain.step(action)[1]
+        assert not truncated, "the heuristic never covered 90 % of the sphere"
+    assert reward == pytest.approx(plain_reward + 1000.0 / info["step"])  # paid once, at the step that crossed 90 %
