@@ -195,6 +195,8 @@ def train(
     warm_start: float = typer.Option(0.0, "--warm-start", min=0.0, max=1.0,
                                      help="start this share of PPO episodes where the heuristic left 30-90 % IoU (not in the paper; 0 = from the first touch)"),
     bc_steps: int = typer.Option(50_000, "--bc-steps", min=0, help="first imitate the heuristic for this many steps on the training objects (0 = pure PPO, as in the paper)"),
+    bc_anchor: float = typer.Option(0.0, "--bc-anchor", min=0.0,
+                                    help="keep PPO near the imitated heuristic: add this x the actor's cross-entropy on the demonstrations to every PPO gradient step (0 = off)"),
     objects_dir: Optional[Path] = ObjectsDir,
 ) -> None:
     """Train an explorer with PPO (RecurrentPPO with --lstm); writes model.zip, card.json, card.md, checkpoints/ and tb/."""
@@ -204,7 +206,7 @@ def train(
     from actexplore.train import train as run_training
 
     overrides = dict(batch_size=batch_size, n_epochs=n_epochs, learning_rate=learning_rate, ent_coef=ent_coef, gamma=gamma, pool=pool,
-                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, horizon=horizon, iou_stop=iou_stop, coverage_reward=coverage_reward, coverage_bonus=coverage_bonus, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
+                     checkpoint_every=checkpoint_every, keep_checkpoints=keep_checkpoints, bc_steps=bc_steps, bc_anchor=bc_anchor, horizon=horizon, iou_stop=iou_stop, coverage_reward=coverage_reward, coverage_bonus=coverage_bonus, warm_start=warm_start, net_arch=[int(v) for v in net.split(",")] if net else None)
     memory = not lstm if memory is None else memory
     try:
         from actexplore.env.config import make_config

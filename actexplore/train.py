@@ -66,12 +66,15 @@ class TrainConfig:
     keep_checkpoints: bool = False  # also keep each checkpoint as checkpoints/step_<N>.zip (N = steps), not only last.zip
     bc_steps: int = 0  # >0: first imitate the heuristic for this many env steps (not counted in `steps`); the CLI's default is 50K
     bc_epochs: int = 10
+    bc_anchor: float = 0.0  # >0: add this x the actor's cross-entropy on the demonstrations to every PPO gradient step (needs bc_steps)
     bc_horizon: int = 1500  # steps per demonstration episode
     objects_dir: str | None = None
 
     def __post_init__(self):
         if self.memory and self.lstm:
             raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
+        if self.bc_anchor > 0 and (self.bc_steps <= 0 or self.lstm):
+            raise ValueError("bc_anchor needs demonstrations: set bc_steps > 0 (and no lstm)")
 
     @property
     def effective_learning_rate(self) -> float:
@@ -315,8 +318,10 @@ def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig, tick: Cal
 
 
 def imitate(model, cfg: TrainConfig, state: dict, progress: Callable[[dict], None] | None = None,
-            wall_s: Callable[[], float] | None = None) -> dict:
-    """The imitation phase: collect `cfg.bc_steps` heuristic steps, then fit `model` to them; returns the card's `pretraining`.
+            wall_s: Callable[[], float] | None = None, fit: bool = True) -> tuple[dict | None, dict]:
+    """The imitation phase: collect `cfg.bc_steps` heuristic steps, then (with `fit`) fit `model` to them.
+
+    Returns the card's `pretraining` (None without `fit`) and the demonstrations (see `collect_demonstrations`).
 
     Progress goes through `progress(state)` like the PPO phase's, with state["phase"] = "imitation",
     state["bc_step"] / state["bc_total"] (demonstration steps), state["bc_episodes"] and
@@ -333,7 +338,38 @@ def imitate(model, cfg: TrainConfig, state: dict, progress: Callable[[dict], Non
             progress(state)
 
     demos = collect_demonstrations(cfg, cfg.bc_steps, lambda done, episodes: report(bc_step=done, bc_episodes=episodes))
-    return pretrain_from_demonstrations(model, demos, cfg, lambda epochs: report(bc_epoch=epochs))
+    if not fit:
+        return None, demos
+    return pretrain_from_demonstrations(model, demos, cfg, lambda epochs: report(bc_epoch=epochs)), demos
+
+
+class DemonstrationAnchor:
+    """Keeps PPO near the imitated policy: each PPO gradient step also descends `weight` x the actor's
+    cross-entropy on a random minibatch of the demonstrations (a behaviour-cloning term in the loss).
+
+    `attach(model)` registers it as a pre-hook of the policy optimizer's `step`, so its gradient is added
+    after SB3's `loss.backward()` and gradient clipping (the anchor's own part is not clipped). The mean
+    cross-entropy goes to TensorBoard as `train/demo_cross_entropy`.
+    """
+
+    def __init__(self, demos: dict, weight: float, batch_size: int, seed: int):
+        self.x = torch.as_tensor(demos["features"])  # float16, cast per minibatch
+        self.y = torch.as_tensor(demos["actions"], dtype=torch.long)
+        self.weight, self.batch_size = weight, batch_size
+        self.gen = torch.Generator().manual_seed(seed)
+        self.model = None
+
+    def attach(self, model) -> None:
+        self.model = model
+        model.policy.optimizer.register_step_pre_hook(self)
+
+    def __call__(self, optimizer, args, kwargs) -> None:
+        policy = self.model.policy
+        idx = torch.randint(len(self.y), (self.batch_size,), generator=self.gen)
+        latent_pi, _ = policy.mlp_extractor(self.x[idx].float())
+        cross_entropy = nn.functional.cross_entropy(policy.action_net(latent_pi), self.y[idx])
+        (self.weight * cross_entropy).backward()
+        self.model.logger.record_mean("train/demo_cross_entropy", cross_entropy.item())
 
 
 def load_algorithm(path: str | Path, env=None):
@@ -503,10 +539,16 @@ def train(
             model.tensorboard_log = tb
         else:
             model = build_model(cfg, env, tb)
-            if cfg.bc_steps > 0 and not cfg.lstm:
-                # a stop here (progress raising) propagates before any checkpoint: no model of a half-done imitation
-                wall0 = state.get("wall_s", 0.0)
-                state["bc"] = imitate(model, cfg, state, progress, lambda: wall0 + time.perf_counter() - t0)
+        if cfg.bc_steps > 0 and not cfg.lstm and (cfg.bc_anchor > 0 or not resume):
+            # a stop here (progress raising) propagates before any checkpoint: no model of a half-done imitation.
+            # A resumed anchored run collects the same (seeded) demonstrations again, without refitting.
+            wall0 = state.get("wall_s", 0.0)
+            pretraining, demos = imitate(model, cfg, state, progress, lambda: wall0 + time.perf_counter() - t0, fit=not resume)
+            if not resume:
+                state["bc"] = pretraining
+            if cfg.bc_anchor > 0:
+                DemonstrationAnchor(demos, cfg.bc_anchor, cfg.batch_size, cfg.seed).attach(model)
+            del demos
         state["phase"] = "ppo"
         callback = _callback_class()(cfg, out, state, progress, t0)
         remaining = cfg.steps - int(model.num_timesteps)
@@ -601,7 +643,7 @@ def card_markdown(card: dict) -> str:
     ]
     cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
-                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "coverage_bonus", "warm_start", "bc_steps", "bc_epochs"):
+                "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "coverage_bonus", "warm_start", "bc_steps", "bc_epochs", "bc_anchor"):
         if key not in cfg:
             continue
         lines.append(f"| {key} | {cfg[key]} |")

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from actexplore.env import ExplorationEnv
 from actexplore.policies import load_policy
@@ -193,3 +194,24 @@ def test_coverage_bonus_reaches_the_training_env():
         plain_reward = plain.step(action)[1]
         assert not truncated, "the heuristic never covered 90 % of the sphere"
     assert reward == pytest.approx(plain_reward + 1000.0 / info["step"])  # paid once, at the step that crossed 90 %
+
+
+def test_the_demonstration_anchor_pulls_ppo_towards_the_heuristic(tmp_path):
+    from actexplore.train import collect_demonstrations, load_algorithm
+
+    with pytest.raises(ValueError, match="bc_steps"):
+        tiny(bc_anchor=1.0)
+    demos = collect_demonstrations(tiny(bc_steps=300), 300)
+
+    def demo_cross_entropy(path) -> float:
+        policy = load_algorithm(path).policy
+        with torch.no_grad():
+            latent_pi, _ = policy.mlp_extractor(torch.as_tensor(demos["features"]).float())
+            return float(torch.nn.functional.cross_entropy(policy.action_net(latent_pi), torch.as_tensor(demos["actions"])))
+
+    free = train(tiny(bc_steps=300, bc_epochs=1, steps=1024), tmp_path / "free")
+    anchored = train(tiny(bc_steps=300, bc_epochs=1, steps=1024, bc_anchor=5.0), tmp_path / "anchored")
+    assert anchored["config"]["bc_anchor"] == 5.0 and "bc_anchor" in (tmp_path / "anchored" / "card.md").read_text()
+    assert demo_cross_entropy(tmp_path / "anchored" / "model.zip") < demo_cross_entropy(tmp_path / "free" / "model.zip")
+    resumed = train(tiny(steps=2048), tmp_path / "anchored", resume=True)  # collects the demonstrations again
+    assert resumed["steps"] >= 2048 and resumed["pretraining"] == anchored["pretraining"]
