@@ -48,7 +48,7 @@ class TrainConfig:
     horizon: int = 5000
     iou_stop: float | None = 0.9
     coverage_reward: float = 0.0  # reward per cm^2 of surface first covered, added to the paper's (0 = the paper's reward)
-    coverage_bonus: float | None = None  # one-off reward / steps when IoU first passes 90 % (None: the preset's; reference 50,000)
+    coverage_bonus: float | None = None  # one-off reward / steps when IoU first passes 90 % (None: the preset's, paper 0, reference 50,000)
     warm_start: float = 0.0  # share of PPO episodes that start where the heuristic left a partial coverage (see WarmStart)
     # PPO
     n_steps: int = 1024  # per env (METHOD.md)
@@ -71,6 +71,10 @@ class TrainConfig:
     objects_dir: str | None = None
 
     def __post_init__(self):
+        from actexplore.env.config import make_config
+
+        if self.coverage_bonus is None:  # stored resolved, so the card and config.json name the bonus trained with
+            self.coverage_bonus = make_config(self.preset).coverage_bonus
         if self.memory and self.lstm:
             raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
         if self.bc_anchor > 0 and (self.bc_steps <= 0 or self.lstm):
@@ -143,7 +147,7 @@ def make_env_fn(cfg: TrainConfig, rank: int) -> Callable[[], gym.Env]:
             horizon=cfg.horizon,
             iou_stop=cfg.iou_stop,
             coverage_reward=cfg.coverage_reward,
-            **({} if cfg.coverage_bonus is None else {"coverage_bonus": cfg.coverage_bonus}),
+            coverage_bonus=cfg.coverage_bonus,
         )
         if cfg.memory:
             env = MemoryObservation(env)
@@ -641,7 +645,7 @@ def card_markdown(card: dict) -> str:
         "| name | value |",
         "|---|---|",
     ]
-    cfg = {**cfg, "learning_rate": cfg.get("learning_rate") or (1e-4 if cfg.get("bc_steps") and not cfg.get("lstm") else 3e-4)}
+    cfg = {**cfg, "learning_rate": TrainConfig.from_dict(cfg).effective_learning_rate}
     for key in ("n_steps", "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "gae_lambda", "clip_range",
                 "net_arch", "pool", "lstm_hidden", "memory", "envs", "seed", "horizon", "iou_stop", "coverage_reward", "coverage_bonus", "warm_start", "bc_steps", "bc_epochs", "bc_anchor"):
         if key not in cfg:

@@ -119,13 +119,21 @@ class TrainingCreate(Strict):
     gamma: float | None = Field(None, ge=0.0, le=1.0, description="PPO's discount factor (default 0.99)")
     coverage_reward: float | None = Field(None, ge=0.0, le=100.0, description=(
         "reward per cm^2 of surface a step covers first, added to the method's reward (default 0: the paper's reward)"))
+    coverage_bonus: float | None = Field(None, ge=0.0, le=1e7, description=(
+        "one-off reward of this / steps when a training episode's IoU first passes 90 % (default: the preset's, "
+        "0 in 'paper', 50,000 in 'reference')"))
     warm_start: float | None = Field(None, ge=0.0, le=1.0, description=(
         "share of PPO episodes that start where the heuristic left 30-90 % IoU (default 0: every episode from the first touch)"))
+    bc_anchor: float | None = Field(None, ge=0.0, le=100.0, description=(
+        "keep PPO near the imitated heuristic: add this x the actor's cross-entropy on the demonstrations to every "
+        "PPO gradient step (default 0: off; needs bc_steps > 0)"))
 
     @model_validator(mode="after")
-    def _memory_or_lstm(self) -> "TrainingCreate":
+    def _consistent(self) -> "TrainingCreate":
         if self.memory and self.lstm:
             raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
+        if self.bc_anchor and (not self.bc_steps or self.lstm):
+            raise ValueError("bc_anchor needs demonstrations: set bc_steps > 0 (and no lstm)")
         return self
 
 

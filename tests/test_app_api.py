@@ -143,6 +143,8 @@ def test_errors(server, finished, tmp_path):
     assert r.status_code == 422 and "held out from training" in r.json()["detail"][0]["msg"]
     r = c.post("/api/training-jobs", json={"objects": ["cube"], "memory": True, "lstm": True})
     assert r.status_code == 422 and "do not combine" in r.json()["detail"][0]["msg"]
+    r = c.post("/api/training-jobs", json={"objects": ["cube"], "bc_anchor": 0.5})
+    assert r.status_code == 422 and "needs demonstrations" in r.json()["detail"][0]["msg"]
     r = c.post("/api/training-jobs", json={"objects": ["cube"], "gamma": 1.5})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "gamma"
 

@@ -68,7 +68,8 @@ def test_cancel_training(server):
 
 def test_training_job_with_imitation_and_memory_yields_a_usable_model(server):
     # the CLI's recipe (docs/learning.md), scaled down: its hyperparameters reach the card
-    recipe = {"iou_stop": 0.97, "learning_rate": 2e-4, "ent_coef": 0.005, "gamma": 0.98, "coverage_reward": 0.1, "warm_start": 0.5}
+    recipe = {"iou_stop": 0.97, "learning_rate": 2e-4, "ent_coef": 0.005, "gamma": 0.98, "coverage_reward": 0.1, "coverage_bonus": 500.0,
+              "warm_start": 0.5, "bc_anchor": 0.5}
     body = {"steps": 1024, "bc_steps": 600, "memory": True, "objects": ["sphere"], "horizon": 256, "envs": 1, **recipe}
     r = server.client.post("/api/training-jobs", json=body)
     assert r.status_code == 201, r.text

@@ -182,7 +182,8 @@ def test_coverage_bonus_reaches_the_training_env():
     from actexplore.policies.heuristic import HeuristicPolicy
     from actexplore.train import make_env_fn
 
-    assert make_env_fn(tiny(preset="reference"), 0)().unwrapped.config.coverage_bonus == 50_000.0  # None: the preset's
+    assert (tiny().coverage_bonus, tiny(preset="reference").coverage_bonus) == (0.0, 50_000.0)  # None: the preset's, stored
+    assert make_env_fn(tiny(preset="reference"), 0)().unwrapped.config.coverage_bonus == 50_000.0
     env = make_env_fn(tiny(coverage_bonus=1000.0, iou_stop=None, horizon=3000), 0)()
     assert env.unwrapped.config.coverage_bonus == 1000.0
     plain = make_env_fn(tiny(iou_stop=None, horizon=3000), 0)()
