@@ -210,7 +210,7 @@ def test_the_demonstration_anchor_pulls_ppo_towards_the_heuristic(tmp_path):
             latent_pi, _ = policy.mlp_extractor(torch.as_tensor(demos["features"]).float())
             return float(torch.nn.functional.cross_entropy(policy.action_net(latent_pi), torch.as_tensor(demos["actions"])))
 
-    free = train(tiny(bc_steps=300, bc_epochs=1, steps=1024), tmp_path / "free")
+    train(tiny(bc_steps=300, bc_epochs=1, steps=1024), tmp_path / "free")
     anchored = train(tiny(bc_steps=300, bc_epochs=1, steps=1024, bc_anchor=5.0), tmp_path / "anchored")
     assert anchored["config"]["bc_anchor"] == 5.0 and "bc_anchor" in (tmp_path / "anchored" / "card.md").read_text()
     assert demo_cross_entropy(tmp_path / "anchored" / "model.zip") < demo_cross_entropy(tmp_path / "free" / "model.zip")
