@@ -370,7 +370,7 @@ class DemonstrationAnchor:
     def __call__(self, optimizer, args, kwargs) -> None:
         policy = self.model.policy
         idx = torch.randint(len(self.y), (self.batch_size,), generator=self.gen)
-        latent_pi, _ = policy.mlp_extractor(self.x[idx].float())
+        latent_pi = policy.mlp_extractor.forward_actor(self.x[idx].float())  # the actor only: the critic gets no gradient
         cross_entropy = nn.functional.cross_entropy(policy.action_net(latent_pi), self.y[idx])
         (self.weight * cross_entropy).backward()
         self.model.logger.record_mean("train/demo_cross_entropy", cross_entropy.item())
