@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from actexplore.train_config import TrainConfig
+
 SessionStatus = Literal["queued", "running", "finished", "stopped", "failed", "interrupted"]
 JobStatus = Literal["queued", "running", "finished", "cancelled", "failed", "interrupted"]
 State = Literal["depth", "tta", "tts"]
@@ -130,10 +132,7 @@ class TrainingCreate(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> "TrainingCreate":
-        if self.memory and self.lstm:
-            raise ValueError("memory and lstm do not combine: the LSTM is the recurrent model's own memory")
-        if self.bc_anchor and (not self.bc_steps or self.lstm):
-            raise ValueError("bc_anchor needs demonstrations: set bc_steps > 0 (and no lstm)")
+        TrainConfig(memory=self.memory, lstm=self.lstm, bc_steps=self.bc_steps, bc_anchor=self.bc_anchor or 0.0)  # its ValueError: a 422
         return self
 
 
