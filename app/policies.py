@@ -8,16 +8,16 @@ REWARDS = ("tm", "am", "amb")
 
 def library_models() -> list[dict]:
     """Built-in and bundled policies of the library, as model rows (id, name, kind, state, reward, path, meta,
-    default), then the navigated `heuristic+nav` and the default policy when it is a `+nav` spec."""
+    config, default), then the navigated `heuristic+nav` and the default policy when it is a `+nav` spec."""
     from actexplore import policies
 
-    rows = [{"id": name, "name": name, "kind": "builtin", "state": None, "reward": None, "path": None, "meta": {}}
+    rows = [{"id": name, "name": name, "kind": "builtin", "state": None, "reward": None, "path": None, "meta": {}, "config": {}}
             for name in policies.POLICY_FACTORIES]
     for item in policies.list_models():
         config = item["card"].get("config", {})
         meta = {k: v for k, v in item["card"].items() if isinstance(v, (str, int, float, bool, type(None)))}
         rows.append({"id": item["spec"], "name": item["name"], "kind": "bundled", "state": config.get("state"),
-                     "reward": config.get("reward"), "path": item["path"], "meta": meta})
+                     "reward": config.get("reward"), "path": item["path"], "meta": meta, "config": config})
     for spec in ("heuristic" + policies.NAV_SUFFIX, policies.DEFAULT_POLICY):
         if all(r["id"] != spec for r in rows):
             derived = with_suffixes(rows, spec)

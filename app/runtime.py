@@ -147,9 +147,10 @@ class Runtime:
         raise NotFound(f"unknown object {name!r}; available objects: {', '.join(usable)}")
 
     def models(self) -> list[dict]:
+        from actexplore.policies import model_config
         from app.policies import library_models
 
-        trained = [dict(r, kind="trained") for r in self.store.list("models")]
+        trained = [dict(r, kind="trained", config=model_config(r["path"]) or {}) for r in self.store.list("models")]
         return library_models() + trained
 
     def resolve_model(self, name: str) -> dict:

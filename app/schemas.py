@@ -49,6 +49,9 @@ class ModelOut(BaseModel):
     created: float | None = None
     job_id: str | None = None
     meta: dict = Field(default_factory=dict)
+    config: dict = Field(default_factory=dict, description=(
+        "the training config in the model's card (its recipe; empty for the built-in policies): the dashboard's "
+        "'Start from' fills the training form with it"))
     default: bool = Field(False, description="the best policy, which `explore` and the dashboard start with")
 
 

@@ -26,6 +26,10 @@ async function loadCatalog() {
   $("#t-objects").innerHTML = usable.filter(o => o.source !== "validation").map(o => `<option value="${o.name}" ${["sphere", "cube"].includes(o.name) ? "selected" : ""}>${label(o)}</option>`).join("");
   const current = $("#policy").value;
   $("#policy").innerHTML = models.map(m => `<option value="${m.id}">${m.name} [${m.kind}]</option>`).join("");
+  const from = $("#t-from").value;
+  $("#t-from").innerHTML = `<option value="">the defaults</option>` + models.filter(m => Object.keys(m.config || {}).length && !m.id.includes("+"))
+    .map(m => `<option value="${m.id}">${m.name} [${m.kind}]</option>`).join("");
+  $("#t-from").value = models.some(m => m.id === from) ? from : "";
   if (current && models.some(m => m.id === current)) $("#policy").value = current;
   else { const best = models.find(m => m.default) || models.find(m => m.kind === "bundled") || models[0]; if (best) $("#policy").value = best.id; }
   policyChanged();
@@ -199,11 +203,29 @@ function drawChart(pane) {
   g.stroke();
 }
 
+// the numeric "More options" of the training form: input #t-<key>, request field <key>; left blank, the library's default
+const TRAIN_OPTIONS = ["iou_stop", "learning_rate", "ent_coef", "gamma", "horizon", "envs", "coverage_reward", "coverage_bonus", "warm_start", "bc_anchor"];
+
+// fill the training form from a model card's training config (its recipe)
+function trainFromModel() {
+  const m = models.find(x => x.id === $("#t-from").value);
+  const c = m ? m.config : {};
+  $("#t-state").value = c.state || "tts"; $("#t-reward").value = c.reward || "amb";
+  $("#t-steps").value = c.steps ?? 20000; $("#t-seed").value = c.seed ?? 0; $("#t-bc").value = c.bc_steps ?? 0;
+  $("#t-memory").checked = !!c.memory; $("#t-lstm").checked = !!c.lstm; $("#t-preset").value = c.preset || "paper";
+  for (const key of TRAIN_OPTIONS) $("#t-" + key).value = c[key] ?? "";
+  const objects = c.objects || ["sphere", "cube"];
+  for (const o of $("#t-objects").options) o.selected = objects.includes(o.value);
+  if (m) $("#t-more").open = true;
+}
+
 async function startTraining(ev) {
   ev.preventDefault();
   $("#train-error").textContent = "";
   const objects = [...$("#t-objects").selectedOptions].map(o => o.value);
-  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, bc_steps: +$("#t-bc").value || 0, memory: $("#t-memory").checked, objects };
+  const body = { state: $("#t-state").value, reward: $("#t-reward").value, steps: +$("#t-steps").value, seed: +$("#t-seed").value, bc_steps: +$("#t-bc").value || 0,
+                 memory: $("#t-memory").checked, lstm: $("#t-lstm").checked, preset: $("#t-preset").value, objects };
+  for (const key of TRAIN_OPTIONS) { const v = $("#t-" + key).value; if (v !== "") body[key] = +v; }
   try { await api("/api/training-jobs", { method: "POST", body: JSON.stringify(body) }); refreshJobs(); }
   catch (e) { $("#train-error").textContent = e.message; }
 }
@@ -241,6 +263,7 @@ async function health() {
 
 $("#launch-form").addEventListener("submit", launch);
 $("#train-form").addEventListener("submit", startTraining);
+$("#t-from").addEventListener("change", trainFromModel);
 $("#policy").addEventListener("change", policyChanged);
 $("#sessions").addEventListener("click", sessionAction);
 $("#jobs").addEventListener("click", jobAction);

@@ -46,6 +46,7 @@ def test_training_job_yields_a_model_that_drives_a_session(server):
     models = {m["id"]: m for m in server.client.get("/api/models").json()}
     model = models[final["model_id"]]
     assert model["kind"] == "trained" and model["state"] == "tts" and model["reward"] == "amb"
+    assert model["config"]["objects"] == ["sphere", "torus"] and model["config"]["horizon"] == 256  # its card's recipe
 
     r = server.client.post("/api/sessions", json={"object": "sphere", "policy": model["id"], "state": "depth"})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "state"

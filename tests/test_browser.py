@@ -106,6 +106,39 @@ def test_launch_watch_and_download(server, page, tmp_path):
         [u for u in page.requests if not u.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:"))]
 
 
+def test_training_form_starts_from_a_models_recipe(server, page):
+    """'Start from' fills the form from a bundled model's card; the job created from it carries the recipe's numbers."""
+    import json
+
+    from actexplore.policies import WEIGHTS_DIR
+
+    recipe = json.loads((WEIGHTS_DIR / "amb-tts-mem" / "card.json").read_text())["config"]
+    page.goto(server.url + "/")
+    page.wait_for_selector("#t-from option[value='bundled:amb-tts-mem']", state="attached")
+    page.select_option("#t-from", "bundled:amb-tts-mem")
+    assert page.is_checked("#t-memory") and page.input_value("#t-bc") == str(recipe["bc_steps"])
+    assert float(page.input_value("#t-iou_stop")) == recipe["iou_stop"]
+    assert float(page.input_value("#t-learning_rate")) == recipe["learning_rate"]
+    chosen = page.eval_on_selector("#t-objects", "s => [...s.selectedOptions].map(o => o.value)")
+    assert chosen == recipe["objects"]
+    page.fill("#t-steps", "2048")  # a short job: only the numbers it was started with are checked
+    page.fill("#t-bc", "0")
+    before = {j["id"] for j in server.client.get("/api/training-jobs").json()}
+    page.click("#train")
+    page.locator("#jobs .job").first.wait_for(timeout=30_000)
+    jobs = [j for j in server.client.get("/api/training-jobs").json() if j["id"] not in before]
+    assert len(jobs) == 1, page.inner_text("#train-error")
+    job = jobs[0]
+    server.client.post(f"/api/training-jobs/{job['id']}/cancel")
+    cfg = job["config"]
+    assert cfg["memory"] and cfg["steps"] == 2048 and cfg["bc_steps"] == 0 and cfg["objects"] == recipe["objects"]
+    assert cfg["iou_stop"] == recipe["iou_stop"] and cfg["learning_rate"] == recipe["learning_rate"]
+    assert cfg["gamma"] == recipe["gamma"] and cfg["horizon"] == recipe["horizon"]
+    deadline = time.monotonic() + 120  # a bail-out, not a timing test
+    while server.client.get(f"/api/training-jobs/{job['id']}").json()["status"] in ("queued", "running") and time.monotonic() < deadline:
+        time.sleep(0.5)
+
+
 def _viewer_shot(page, srv, session: str) -> np.ndarray:
     """(H, W, 3) screenshot of the viser client asking for `session` by its websocket path."""
     from PIL import Image
