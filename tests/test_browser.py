@@ -125,9 +125,13 @@ def test_training_form_starts_from_a_models_recipe(server, page):
     page.fill("#t-bc", "0")
     before = {j["id"] for j in server.client.get("/api/training-jobs").json()}
     page.click("#train")
-    page.locator("#jobs .job").first.wait_for(timeout=30_000)
-    jobs = [j for j in server.client.get("/api/training-jobs").json() if j["id"] not in before]
+    deadline = time.monotonic() + 30  # a bail-out, not a timing test
+    jobs: list[dict] = []
+    while not jobs and time.monotonic() < deadline:
+        jobs = [j for j in server.client.get("/api/training-jobs").json() if j["id"] not in before]
+        page.wait_for_timeout(200)
     assert len(jobs) == 1, page.inner_text("#train-error")
+    page.locator(f"#jobs .job[data-id='{jobs[0]['id']}']").wait_for(timeout=30_000)  # the page lists it
     job = jobs[0]
     server.client.post(f"/api/training-jobs/{job['id']}/cancel")
     cfg = job["config"]
