@@ -221,6 +221,20 @@ def collect_demonstrations(cfg: TrainConfig, steps: int, tick: Callable[[int, in
     return dict(features=np.stack(feats), actions=np.asarray(actions), returns=np.asarray(returns, dtype=np.float32), episodes=episode)
 
 
+def actor_logits(policy, features: torch.Tensor) -> torch.Tensor:
+    """(N, 13) the actor's action logits for (N, F) pooled features (`PooledDepth`'s output, cast to float32)."""
+    return policy.action_net(policy.mlp_extractor.forward_actor(features.float()))
+
+
+@torch.no_grad()
+def teacher_agreement(policy, demos: dict, steps: int | None = None) -> tuple[float, float]:
+    """On the first `steps` demonstration steps (all: None): the share where the actor's most probable action is the
+    heuristic's, and the actor's mean cross-entropy on the heuristic's actions."""
+    y = torch.as_tensor(demos["actions"][:steps], dtype=torch.long)
+    logits = actor_logits(policy, torch.as_tensor(demos["features"][:steps]))
+    return float((logits.argmax(-1) == y).float().mean()), float(nn.functional.cross_entropy(logits, y))
+
+
 def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig, tick: Callable[[int], None] | None = None) -> dict:
     """Behaviour cloning of the actor (cross-entropy) and regression of the critic on the demonstration returns.
 
@@ -251,9 +265,7 @@ def pretrain_from_demonstrations(model, demos: dict, cfg: TrainConfig, tick: Cal
             optim.step()
         if tick is not None:
             tick(epoch + 1)
-    with torch.no_grad():
-        latent_pi, _ = policy.mlp_extractor(x[:20000].float())
-        acc = float((policy.action_net(latent_pi).argmax(-1) == y[:20000]).float().mean())
+    acc, _ = teacher_agreement(policy, demos, 20000)
     return dict(bc_samples=n, bc_episodes=demos["episodes"], bc_accuracy=round(acc, 4))
 
 
@@ -306,8 +318,7 @@ class DemonstrationAnchor:
     def __call__(self, optimizer, args, kwargs) -> None:
         policy = self.model.policy
         idx = torch.randint(len(self.y), (self.batch_size,), generator=self.gen)
-        latent_pi = policy.mlp_extractor.forward_actor(self.x[idx].float())  # the actor only: the critic gets no gradient
-        cross_entropy = nn.functional.cross_entropy(policy.action_net(latent_pi), self.y[idx])
+        cross_entropy = nn.functional.cross_entropy(actor_logits(policy, self.x[idx]), self.y[idx])  # the critic gets no gradient
         (self.weight * cross_entropy).backward()
         self.model.logger.record_mean("train/demo_cross_entropy", cross_entropy.item())
 

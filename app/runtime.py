@@ -147,10 +147,9 @@ class Runtime:
         raise NotFound(f"unknown object {name!r}; available objects: {', '.join(usable)}")
 
     def models(self) -> list[dict]:
-        from actexplore.policies import model_config
         from app.policies import library_models
 
-        trained = [dict(r, kind="trained", config=model_config(r["path"]) or {}) for r in self.store.list("models")]
+        trained = [dict(r, kind="trained") for r in self.store.list("models")]
         return library_models() + trained
 
     def resolve_model(self, name: str) -> dict:
@@ -470,12 +469,15 @@ class Runtime:
             status = "cancelled" if msg["status"] == "stopped" else msg["status"]
             model_id = None
             if status in ("finished", "cancelled") and msg.get("model_path"):
+                from actexplore.policies import model_config
+
                 cfg = row["config"]
                 model_id = f"trained:{id}"
                 self.store.insert("models", {"id": model_id, "name": f"{cfg['state']}-{cfg['reward']} {live.step} steps ({id[:6]})",
                                              "status": "ready", "state": cfg["state"], "reward": cfg["reward"],
                                              "path": msg["model_path"], "job_id": id,
-                                             "meta": {"steps": live.step, "mean_iou": live.mean_iou, "objects": ",".join(cfg["objects"])}})
+                                             "meta": {"steps": live.step, "mean_iou": live.mean_iou, "objects": ",".join(cfg["objects"])},
+                                             "config": model_config(msg["model_path"]) or cfg})  # the card's, else the request's
             self._finish_training(id, status=status, error=msg.get("error"), model_id=model_id)
 
 

@@ -12,7 +12,6 @@ actor on them. Every model must share the first one's state encoding, memory and
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import torch
@@ -27,28 +26,21 @@ def main() -> None:
     args = parser.parse_args()
 
     torch.set_num_threads(1)
-    from actexplore.train import TrainConfig, collect_demonstrations, load_algorithm
+    from actexplore.policies import model_config
+    from actexplore.train import TrainConfig, collect_demonstrations, load_algorithm, teacher_agreement
 
-    card = args.models[0].parent / "card.json"
-    if not card.is_file():
-        parser.error(f"{card} does not exist: the demonstrations follow the first model's card")
-    config = json.loads(card.read_text())["config"]
+    config = model_config(args.models[0])
+    if config is None:
+        parser.error(f"{args.models[0]} has no card.json beside it: the demonstrations follow the first model's card")
     if args.seed is not None:
         config["seed"] = args.seed
     cfg = TrainConfig.from_dict(config)
     with tqdm(total=args.steps, desc="heuristic demonstrations", unit="step") as bar:
         demos = collect_demonstrations(cfg, args.steps, tick=lambda done, episodes: bar.update(done - bar.n))
-    x = torch.as_tensor(demos["features"]).float()
-    y = torch.as_tensor(demos["actions"], dtype=torch.long)
-    print(f"{len(y)} steps of the heuristic on {', '.join(cfg.objects)} (seed {cfg.seed}, {demos['episodes']} episodes)")
+    print(f"{len(demos['actions'])} steps of the heuristic on {', '.join(cfg.objects)} (seed {cfg.seed}, {demos['episodes']} episodes)")
     for path in args.models:
-        policy = load_algorithm(path).policy
-        with torch.no_grad():
-            logits = policy.action_net(policy.mlp_extractor.forward_actor(x))
-        agreement = float((logits.argmax(-1) == y).float().mean())
-        cross_entropy = float(torch.nn.functional.cross_entropy(logits, y))
+        agreement, cross_entropy = teacher_agreement(load_algorithm(path).policy, demos)
         print(f"{path}: agreement {100 * agreement:.1f} %, cross-entropy {cross_entropy:.2f}")
-
 
 if __name__ == "__main__":
     main()

@@ -206,17 +206,19 @@ function drawChart(pane) {
 // the numeric "More options" of the training form: input #t-<key>, request field <key>; left blank, the library's default
 const TRAIN_OPTIONS = ["iou_stop", "learning_rate", "ent_coef", "gamma", "horizon", "envs", "coverage_reward", "coverage_bonus", "warm_start", "bc_anchor"];
 
-// fill the training form from a model card's training config (its recipe)
+// fill the training form from a model card's training config (its recipe), over the form's own defaults
 function trainFromModel() {
-  const m = models.find(x => x.id === $("#t-from").value);
-  const c = m ? m.config : {};
-  $("#t-state").value = c.state || "tts"; $("#t-reward").value = c.reward || "amb";
-  $("#t-steps").value = c.steps ?? 20000; $("#t-seed").value = c.seed ?? 0; $("#t-bc").value = c.bc_steps ?? 0;
-  $("#t-memory").checked = !!c.memory; $("#t-lstm").checked = !!c.lstm; $("#t-preset").value = c.preset || "paper";
-  for (const key of TRAIN_OPTIONS) $("#t-" + key).value = c[key] ?? "";
-  const objects = c.objects || ["sphere", "cube"];
-  for (const o of $("#t-objects").options) o.selected = objects.includes(o.value);
-  if (m) $("#t-more").open = true;
+  const from = $("#t-from").value, m = models.find(x => x.id === from);
+  $("#train-form").reset();
+  $("#t-from").value = from;
+  if (!m) return;
+  const c = m.config;
+  const fields = { state: "state", reward: "reward", steps: "steps", seed: "seed", bc: "bc_steps", preset: "preset" };
+  for (const key of TRAIN_OPTIONS) fields[key] = key;
+  for (const [id, key] of Object.entries(fields)) if (c[key] != null) $("#t-" + id).value = c[key];
+  $("#t-memory").checked = !!c.memory; $("#t-lstm").checked = !!c.lstm;
+  for (const o of $("#t-objects").options) o.selected = (c.objects || []).includes(o.value);
+  $("#t-more").open = true;
 }
 
 async function startTraining(ev) {

@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from actexplore.env import ExplorationEnv
 from actexplore.policies import load_policy
@@ -198,17 +197,14 @@ def test_coverage_bonus_reaches_the_training_env():
 
 
 def test_the_demonstration_anchor_pulls_ppo_towards_the_heuristic(tmp_path):
-    from actexplore.train import collect_demonstrations, load_algorithm
+    from actexplore.train import collect_demonstrations, load_algorithm, teacher_agreement
 
     with pytest.raises(ValueError, match="bc_steps"):
         tiny(bc_anchor=1.0)
     demos = collect_demonstrations(tiny(bc_steps=300), 300)
 
     def demo_cross_entropy(path) -> float:
-        policy = load_algorithm(path).policy
-        with torch.no_grad():
-            latent_pi, _ = policy.mlp_extractor(torch.as_tensor(demos["features"]).float())
-            return float(torch.nn.functional.cross_entropy(policy.action_net(latent_pi), torch.as_tensor(demos["actions"])))
+        return teacher_agreement(load_algorithm(path).policy, demos)[1]
 
     train(tiny(bc_steps=300, bc_epochs=1, steps=1024), tmp_path / "free")
     anchored = train(tiny(bc_steps=300, bc_epochs=1, steps=1024, bc_anchor=5.0), tmp_path / "anchored")
