@@ -24,6 +24,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000, help="demonstration steps")
     parser.add_argument("--seed", type=int, default=None, help="demonstration seed (default: the first card's)")
     args = parser.parse_args()
+    missing = [str(path) for path in args.models if not path.is_file()]
+    if missing:
+        parser.error(f"no such model file: {', '.join(missing)}")
 
     torch.set_num_threads(1)
     from actexplore.policies import model_config
