@@ -29,7 +29,7 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+visits`/`+nav` suffixes (actexplore.policies);
+    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+look`/`+visits`/`+nav` suffixes (actexplore.policies);
     None when its base is not listed; PolicyError naming the problem when the suffixes do not apply to it."""
     from actexplore import policies
 
@@ -37,8 +37,8 @@ def with_suffixes(rows: list[dict], spec: str) -> dict | None:
     row = next((r for r in rows if r["id"] == base), None) if suffixes else None
     if row is None:
         return None
-    memory = policies.model_memory(row["path"]) if row["path"] else None
-    problem = policies.suffix_problem(spec, learned=row["kind"] != "builtin", memory=memory)  # load_policy's own rules
+    config = policies.model_config(row["path"]) if row["path"] else None
+    problem = policies.suffix_problem(spec, learned=row["kind"] != "builtin", config=config)  # load_policy's own rules
     if problem:
         raise policies.PolicyError(problem)
     path = row["path"] + suffixes if row["kind"] == "trained" else row["path"]  # a trained model loads by its path

@@ -51,7 +51,8 @@ def test_health_objects_models(server):
     assert server.client.get("/api/models/bundled:amb-tts-mem+tilt+nav").json()["name"] == "amb-tts-mem+tilt+nav"
     for spec, why in [("heuristic+visits", "learned models only"), ("heuristic+tilt", "learned models only"),
                       ("bundled:amb-tts-mem+nav+tilt", "goes last"), ("heuristic+nav+nav", "at most once"),
-                      ("bundled:amb-tts-bc+pull", "need a model trained with memory")]:  # as load_policy refuses them
+                      ("bundled:amb-tts-bc+pull", "need a model trained with memory"),
+                      ("bundled:amb-tta+look", "newest depth frame")]:  # as load_policy refuses them
         r = server.client.get(f"/api/models/{spec}")
         assert r.status_code == 404 and why in r.json()["detail"], (spec, r.json())
     r = server.client.post("/api/sessions", json=dict(object="sphere", policy="bundled:amb-tts-bc+tilt", steps=10))

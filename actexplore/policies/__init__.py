@@ -1,8 +1,8 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
 model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the frontier pull to a learned model
-with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model
-(LearnedPolicy), and `<policy>+nav` wraps any policy in the ProbeNavigator; all five:
-`bundled:amb-tts-mem+tilt+pull+climb+visits+nav`."""
+with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model, `<model>+look`
+the surface look-ahead to a depth or tts model (LearnedPolicy), and `<policy>+nav` wraps any policy in the
+ProbeNavigator; all six: `bundled:amb-tts-mem+tilt+pull+climb+look+visits+nav`."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from actexplore.policies.navigator import ProbeNavigator
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb"  # the best bundled policy in docs/learning.md (eighteenth session)
 
-NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb", "+look"
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
@@ -56,12 +56,6 @@ def model_config(path: str | Path) -> dict | None:
     return json.loads(card.read_text()).get("config", {}) if card.is_file() else None
 
 
-def model_memory(path: str | Path) -> bool | None:
-    """Whether the model.zip at `path` was trained with memory, by its card; None when it has no card."""
-    config = model_config(path)
-    return bool(config.get("memory")) if config is not None else None
-
-
 def _model_path(spec: str) -> Path | None:
     if spec.startswith("bundled:"):
         name = spec.removeprefix("bundled:")
@@ -88,9 +82,9 @@ def split_suffixes(spec: str) -> tuple[str, str]:
     return base, spec[len(base):]
 
 
-def suffix_problem(spec: str, learned: bool, memory: bool | None = None) -> str | None:
+def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str | None:
     """Why the suffixes of `spec` do not apply to its base policy, or None. `learned`: the base is a model;
-    `memory`: it was trained with memory (None: not known before loading it)."""
+    `config`: its card's training config (None: not known before loading it)."""
     base, suffixes = split_suffixes(spec)
     parts = ["+" + part for part in suffixes.split("+")[1:]]
     if len(set(parts)) < len(parts):
@@ -100,18 +94,20 @@ def suffix_problem(spec: str, learned: bool, memory: bool | None = None) -> str 
     options = suffixes.removesuffix(NAV_SUFFIX)
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
-    if memory is False and (TILT_SUFFIX in parts or PULL_SUFFIX in parts):
+    if config is not None and not config.get("memory") and (TILT_SUFFIX in parts or PULL_SUFFIX in parts):
         return f"{TILT_SUFFIX} and {PULL_SUFFIX} need a model trained with memory; {base!r} has none"
+    if config is not None and config.get("state") not in ("depth", "tts") and LOOK_SUFFIX in parts:
+        return f"{LOOK_SUFFIX} needs the newest depth frame in the state (depth or tts); {base!r} was trained on {config.get('state')}"
     return None
 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+climb`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+look`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
-    problem = suffix_problem(spec, learned, memory=model_memory(path) if path is not None else None)
+    problem = suffix_problem(spec, learned, config=model_config(path) if path is not None else None)
     if problem:
         raise PolicyError(problem)
     if spec.endswith(NAV_SUFFIX):
@@ -120,7 +116,7 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     try:
@@ -128,8 +124,8 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
                              visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
                              novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0,
                              frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0,
-                             wall_climb=CLIMB_SUFFIX in suffixes)
-    except Exception as exc:  # a corrupt or foreign zip, or +tilt / +pull on a model without memory and card
+                             wall_climb=CLIMB_SUFFIX in suffixes, look_ahead=LOOK_SUFFIX in suffixes)
+    except Exception as exc:  # a corrupt or foreign zip, +tilt / +pull on a model without memory and card, +look on tta
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 

@@ -13,8 +13,9 @@ import torch
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy, step_sizes
+from actexplore.policies.lookahead import SurfaceLookahead
 from actexplore.policies.memory import FRONTIER_DIRECTION, ExplorationMemory, pose_key
-from actexplore.sim.sensor import COLS
+from actexplore.sim.sensor import COLS, Z_RANGE
 
 SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt and the frontier pull favour
 NOTHING_NEW = 0.05  # the frontier pull acts while every slide's novelty is below this
@@ -49,6 +50,11 @@ class LearnedPolicy(Policy):
     face towards that surface (CLIMB), unless the world refused that turn from this pose key before. `rank`
     puts it first.
 
+    `look_ahead` (a model on the `depth` or `tts` state, which holds the newest frame) acts after the wall climb:
+    while the gel touches, the move a SurfaceLookahead predicts to cover the most new surface on a height field
+    fitted to the contact patch is taken when that gain is at least MIN_GAIN; ties go to the model's probabilities.
+    `rank` puts it first.
+
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
     from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
@@ -60,7 +66,7 @@ class LearnedPolicy(Policy):
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
                  visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, wall_climb: bool = False,
-                 feasible_only: bool = True):
+                 look_ahead: bool = False, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -78,6 +84,10 @@ class LearnedPolicy(Policy):
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
         if (novelty_tilt > 0 or frontier_pull > 0) and self.memory is None:
             raise ValueError(f"the novelty tilt and the frontier pull need a model trained with memory; {self.path} has none")
+        if look_ahead and self.state_kind not in ("depth", "tts"):
+            state = self.state_kind or "unknown: no card"
+            raise ValueError(f"the look-ahead needs the newest depth frame: a depth or tts model, not {self.path} ({state})")
+        self.lookahead = SurfaceLookahead() if look_ahead else None
         self.features: np.ndarray | None = None  # the memory's (43,) features at the last step
         self.reset()
 
@@ -89,6 +99,8 @@ class LearnedPolicy(Policy):
         self.last_contact_pose: np.ndarray | None = None
         if self.memory is not None:
             self.memory.reset()
+        if self.lookahead is not None:
+            self.lookahead.reset()
 
     def adapt(self, obs: np.ndarray) -> np.ndarray:
         """The model's own state from a wider TTS state (80 x 60k, newest first): its first frame for
@@ -140,6 +152,8 @@ class LearnedPolicy(Policy):
         probs = self.probabilities(obs, info)
         if "pose" not in info:
             return probs
+        if self.lookahead is not None:
+            self.lookahead.observe(self._newest_depth(obs), info)
         pose = np.asarray(info["pose"])
         key = pose_key(pose)
         if info.get("refused") and info.get("action") is not None:
@@ -179,17 +193,29 @@ class LearnedPolicy(Policy):
         turn = CLIMB[int(action)]
         return None if (pose_key(np.asarray(info["pose"])), turn) in self.refused else turn
 
+    @staticmethod
+    def _newest_depth(obs: np.ndarray) -> np.ndarray:
+        """(ROWS * COLS,) the newest frame's depth (m) of a depth or tts state (normalised by Z_RANGE, newest first)."""
+        return np.asarray(obs, dtype=float)[:, :COLS].ravel() * Z_RANGE
+
+    def _rule(self, obs: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
+        """The wall climb's turn, else the look-ahead's move, else None; call after `_weighted`."""
+        climb = self._climb(info)
+        if climb is not None or self.lookahead is None:
+            return climb
+        return self.lookahead.choose(self._newest_depth(obs), info, probs)
+
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         probs = self._weighted(obs, info)
         order = [int(a) for a in np.argsort(-probs, kind="stable")]
-        climb = self._climb(info)
-        return order if climb is None else [climb] + [a for a in order if a != climb]
+        first = self._rule(obs, info, probs)
+        return order if first is None else [first] + [a for a in order if a != first]
 
     def act(self, obs: np.ndarray, info: dict) -> int:
         probs = self._weighted(obs, info)
-        climb = self._climb(info)
-        if climb is not None:
-            return climb
+        first = self._rule(obs, info, probs)
+        if first is not None:
+            return first
         if not self.stochastic:
             return int(np.argmax(probs))
         probs = probs / probs.sum()

@@ -1,0 +1,159 @@
+"""A one-move look-ahead on a local surface model: which move would touch the most surface not yet covered.
+
+The gel's current contact patch is the only surface the sensor knows near it. `SurfaceLookahead` fits a height
+field to that patch (in the sensor frame: the surface's x as a quadric in the gel's y and z, a plane for a small
+patch), casts the gel's rays against it from the pose each of the 12 moves leads to, applies the world's compliance
+(the deepest pixel backed off to Z_RANGE), and counts the 2.5 mm voxels within 5 mm (the coverage radius of
+METHOD.md) of the predicted contact points that no observed point covers yet. The height field is trusted only
+EXTRAPOLATION beyond the patch, and not where the gel now sees no contact, nor in voxels seen free before. A move
+that was chosen this way from a pose and added no points is not chosen from that pose again.
+
+It reads what a robot has: the newest depth frame and the env's `info` (pose, new_points, touching, step sizes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from actexplore.env.actions import TOUCH_RECOVERY, apply_action
+from actexplore.policies.base import step_sizes
+from actexplore.policies.memory import GRID_CELLS, GRID_ORIGIN, VOXEL, pose_key
+from actexplore.sim.sensor import CONTACT_FLOOR, GEL_HEIGHT, GEL_WIDTH, PIXELS, RAY_BACKSET, ROWS, COLS, Z_RANGE
+
+EXTRAPOLATION = 0.010  # m: how far beyond the contact patch the fitted surface is trusted
+MIN_PIXELS, QUADRIC_PIXELS = 10, 60  # contact pixels needed for a fit at all, and for a quadric rather than a plane
+GAIN_UNIT = 8  # voxels: gains are counted in 5 mm cubes (2 x 2 x 2 voxels), so near-equal moves tie
+MIN_GAIN = 3  # units: the look-ahead chooses only a move predicted to cover at least this much
+_SAMPLE = (np.arange(ROWS)[2::4, None] * COLS + np.arange(COLS)[None, 2::4]).ravel()  # 20 x 15 of the 80 x 60 pixels
+_RAY_ORIGINS = PIXELS[_SAMPLE] - np.array([RAY_BACKSET, 0.0, 0.0])  # sensor frame, as the world casts them
+_FREE_PROBES = PIXELS[_SAMPLE] - np.array([0.001, 0.0, 0.0])  # 1 mm behind the gel plane: free where a pixel reads nothing
+# voxel offsets within 5 mm (2 voxels) of a point: the coverage ball
+_BALL = np.array([[i, j, k] for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3) if i * i + j * j + k * k <= 5])
+_MARGIN = 2  # voxels kept clear of the grid's faces for the ball
+
+
+def _voxels(points: np.ndarray) -> np.ndarray:
+    """(M, 3) voxel indices of the (N, 3) world points (m) that lie inside the grid with the ball's margin."""
+    idx = np.floor((np.asarray(points, dtype=float) - GRID_ORIGIN) / VOXEL).astype(np.int64)
+    return idx[np.all((idx >= _MARGIN) & (idx < GRID_CELLS - _MARGIN), axis=1)]
+
+
+def fit_height_field(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The surface under a (ROWS * COLS,) depth frame (m) as x = c0 + c1 y + c2 z + c3 y^2 + c4 yz + c5 z^2 in the
+    sensor frame (m), and the (ROWS * COLS,) distance (m) of every pixel from the contact patch; None for a patch
+    under MIN_PIXELS."""
+    on = depth > 0
+    if on.sum() < MIN_PIXELS:
+        return None
+    y, z = PIXELS[on, 1], PIXELS[on, 2]
+    terms = [np.ones_like(y), y, z] + ([y * y, y * z, z * z] if on.sum() >= QUADRIC_PIXELS else [])
+    coef = np.linalg.lstsq(np.column_stack(terms), PIXELS[on, 0] - depth[on], rcond=None)[0]
+    distance = distance_transform_edt(~on.reshape(ROWS, COLS), sampling=(GEL_HEIGHT / ROWS, GEL_WIDTH / COLS)).ravel()
+    return np.concatenate([coef, np.zeros(6 - len(coef))]), distance
+
+
+def ray_hits(coef: np.ndarray, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(N,) the first t >= 0 (m) where each ray origin + t * direction (sensor frame) meets the height field; inf for none."""
+    c0, c1, c2, c3, c4, c5 = coef
+    oy, oz, dy, dz = origins[:, 1], origins[:, 2], direction[1], direction[2]
+    # along the ray the height field is a0 + a1 t + a2 t^2; the ray meets it where x(t) equals that
+    a0 = c0 + c1 * oy + c2 * oz + c3 * oy * oy + c4 * oy * oz + c5 * oz * oz
+    a1 = c1 * dy + c2 * dz + 2 * c3 * oy * dy + c4 * (oy * dz + oz * dy) + 2 * c5 * oz * dz
+    a2 = c3 * dy * dy + c4 * dy * dz + c5 * dz * dz
+    g0, g1, g2 = origins[:, 0] - a0, direction[0] - a1, -a2  # g0 + g1 t + g2 t^2 = 0
+    with np.errstate(all="ignore"):
+        linear = np.where(g1 != 0, -g0 / g1, np.inf)
+        root = np.sqrt(np.maximum(g1 * g1 - 4 * g2 * g0, 0.0))
+        r1, r2 = (-g1 - root) / (2 * g2), (-g1 + root) / (2 * g2)
+        low, high = np.minimum(r1, r2), np.maximum(r1, r2)
+        quadratic = np.where(low >= 0, low, np.where(high >= 0, high, np.inf))
+        quadratic = np.where(g1 * g1 - 4 * g2 * g0 >= 0, quadratic, np.inf)
+        t = np.where(np.abs(g2) < 1e-9, linear, quadratic)
+    return np.where(t >= 0, t, np.inf)
+
+
+def predict_contact(coef: np.ndarray, distance: np.ndarray, depth: np.ndarray, relative: np.ndarray) -> np.ndarray:
+    """(K, 3) the surface points (current sensor frame, m) the sampled gel pixels would touch at the pose `relative`
+    (4 x 4, in the current sensor frame), on the height field `coef` with the patch `distance` of `fit_height_field`
+    and the current (ROWS * COLS,) `depth` frame (m), after the world's back-off to Z_RANGE."""
+    origins = _RAY_ORIGINS @ relative[:3, :3].T + relative[:3, 3]
+    direction = relative[:3, 0]
+    t = ray_hits(coef, origins, direction)
+    hit = origins + np.where(np.isfinite(t), t, 0.0)[:, None] * direction
+    gel_y, gel_z = np.clip(hit[:, 1], -GEL_WIDTH / 2, GEL_WIDTH / 2), np.clip(hit[:, 2], 0.0, GEL_HEIGHT)
+    col = np.minimum(((gel_y + GEL_WIDTH / 2) / GEL_WIDTH * COLS).astype(int), COLS - 1)
+    row = np.minimum(((GEL_HEIGHT - gel_z) / GEL_HEIGHT * ROWS).astype(int), ROWS - 1)
+    pixel = row * COLS + col  # the current gel pixel over each hit (the nearest one for a hit beyond the gel)
+    beyond = np.hypot(hit[:, 1] - gel_y, hit[:, 2] - gel_z)  # m outside the gel's rectangle
+    seen_free = (beyond == 0) & (depth[pixel] <= 0) & (hit[:, 0] < PIXELS[0, 0] - CONTACT_FLOOR)
+    trusted = np.isfinite(t) & (distance[pixel] + beyond <= EXTRAPOLATION) & ~seen_free
+    push = np.where(trusted, RAY_BACKSET - t, -np.inf)  # how far the surface reaches past the gel plane
+    if push.max() < CONTACT_FLOOR:
+        return hit[:0]
+    return hit[push >= CONTACT_FLOOR + max(0.0, push.max() - Z_RANGE)]  # the floor after the world's back-off
+
+
+class SurfaceLookahead:
+    """One episode's look-ahead: call `observe` with every step's newest frame and `info`, then `choose`."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.covered = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # voxels within 5 mm of an observed point
+        self.free = np.zeros((GRID_CELLS,) * 3, dtype=bool)  # voxels a gel pixel without contact has passed
+        self.failed: set[tuple] = set()  # (pose key, move) chosen here that added no points
+        self.pending: tuple | None = None  # the last chosen (pose key, move), judged at the next observe
+        self.chosen = 0  # moves chosen this episode
+
+    def observe(self, depth: np.ndarray, info: dict) -> None:
+        """Take one step's (ROWS * COLS,) depth frame (m) and `info`: mark the covered and the free voxels."""
+        new = info.get("new_points")
+        added = new is not None and len(new) > 0
+        if self.pending is not None and not added:
+            self.failed.add(self.pending)
+        self.pending = None
+        if added:
+            idx = _voxels(new)
+            for offset in _BALL:
+                near = idx + offset
+                self.covered[near[:, 0], near[:, 1], near[:, 2]] = True
+        pose = np.asarray(info["pose"])
+        probes = _FREE_PROBES[depth[_SAMPLE] <= 0] @ pose[:3, :3].T + pose[:3, 3]
+        idx = _voxels(probes)
+        self.free[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+
+    def gains(self, depth: np.ndarray, info: dict, allowed: np.ndarray) -> np.ndarray | None:
+        """(12,) predicted gain of each move in GAIN_UNITs (-1 where not `allowed` or failed before), or None
+        without a patch to fit."""
+        fit = fit_height_field(depth)
+        if fit is None:
+            return None
+        coef, distance = fit
+        pose = np.asarray(info["pose"])
+        key, (t_step, r_step), to_current = pose_key(pose), step_sizes(info), np.linalg.inv(pose)
+        gains = np.full(TOUCH_RECOVERY, -1)
+        for move in range(TOUCH_RECOVERY):
+            if not allowed[move] or (key, move) in self.failed:
+                continue
+            touched = predict_contact(coef, distance, depth, to_current @ apply_action(pose, move, t_step, r_step))
+            idx = _voxels(touched @ pose[:3, :3].T + pose[:3, 3])
+            idx = idx[~self.free[idx[:, 0], idx[:, 1], idx[:, 2]]]
+            ball = (idx[:, None, :] + _BALL[None]).reshape(-1, 3)
+            ball = np.unique(np.ravel_multi_index(ball.T, self.covered.shape))
+            gains[move] = int(np.count_nonzero(~self.covered.ravel()[ball])) // GAIN_UNIT
+        return gains
+
+    def choose(self, depth: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
+        """The move with the largest predicted gain, ties to the larger of the (13,) `probs` (0 = not allowed),
+        while the gel touches and that gain is at least MIN_GAIN; else None."""
+        if not info.get("touching"):
+            return None
+        gains = self.gains(depth, info, probs[:TOUCH_RECOVERY] > 0)
+        if gains is None or gains.max() < MIN_GAIN:
+            return None
+        move = int(np.argmax(gains + 1e-6 * probs[:TOUCH_RECOVERY]))
+        self.pending = (pose_key(np.asarray(info["pose"])), move)
+        self.chosen += 1
+        return move
