@@ -32,7 +32,8 @@ def test_height_field_predicts_where_each_move_touches(name):
         reading = probe.move_to(commanded)
         if reading.refused:
             continue
-        predicted = predict_contact(coef, distance, depth, np.linalg.inv(pose) @ commanded) @ pose[:3, :3].T + pose[:3, 3]
+        hits, touches = predict_contact(coef, distance, depth, (np.linalg.inv(pose) @ commanded)[None])
+        predicted = hits[0, touches[0]] @ pose[:3, :3].T + pose[:3, 3]
         touching = int(np.count_nonzero(reading.depth.ravel()[_SAMPLE] > 0))
         assert (len(predicted) > 0) == (touching > 0), move
         if touching:

@@ -18,7 +18,7 @@ from scipy.ndimage import distance_transform_edt
 
 from actexplore.env.actions import TOUCH_RECOVERY, apply_action
 from actexplore.policies.base import step_sizes
-from actexplore.policies.memory import GRID_CELLS, GRID_ORIGIN, VOXEL, pose_key
+from actexplore.policies.memory import GRID_CELLS, pose_key, voxel_index
 from actexplore.sim.sensor import CONTACT_FLOOR, GEL_HEIGHT, GEL_WIDTH, PIXELS, RAY_BACKSET, ROWS, COLS, Z_RANGE
 
 EXTRAPOLATION = 0.010  # m: how far beyond the contact patch the fitted surface is trusted
@@ -33,10 +33,12 @@ _BALL = np.array([[i, j, k] for i in range(-2, 3) for j in range(-2, 3) for k in
 _MARGIN = 2  # voxels kept clear of the grid's faces for the ball
 
 
-def _voxels(points: np.ndarray) -> np.ndarray:
-    """(M, 3) voxel indices of the (N, 3) world points (m) that lie inside the grid with the ball's margin."""
-    idx = np.floor((np.asarray(points, dtype=float) - GRID_ORIGIN) / VOXEL).astype(np.int64)
-    return idx[np.all((idx >= _MARGIN) & (idx < GRID_CELLS - _MARGIN), axis=1)]
+def _voxels(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) voxel indices of the (N, 3) world points (m) that lie inside the grid with the ball's margin, and
+    the (N,) mask of those points."""
+    idx = voxel_index(points)
+    inside = np.all((idx >= _MARGIN) & (idx < GRID_CELLS - _MARGIN), axis=1)
+    return idx[inside], inside
 
 
 def fit_height_field(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -54,14 +56,15 @@ def fit_height_field(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def ray_hits(coef: np.ndarray, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """(N,) the first t >= 0 (m) where each ray origin + t * direction (sensor frame) meets the height field; inf for none."""
+    """(...,) the first t >= 0 (m) where each ray origin + t * direction (sensor frame; (..., 3) arrays that
+    broadcast) meets the height field; inf for none."""
     c0, c1, c2, c3, c4, c5 = coef
-    oy, oz, dy, dz = origins[:, 1], origins[:, 2], direction[1], direction[2]
+    oy, oz, dy, dz = origins[..., 1], origins[..., 2], direction[..., 1], direction[..., 2]
     # along the ray the height field is a0 + a1 t + a2 t^2; the ray meets it where x(t) equals that
     a0 = c0 + c1 * oy + c2 * oz + c3 * oy * oy + c4 * oy * oz + c5 * oz * oz
     a1 = c1 * dy + c2 * dz + 2 * c3 * oy * dy + c4 * (oy * dz + oz * dy) + 2 * c5 * oz * dz
     a2 = c3 * dy * dy + c4 * dy * dz + c5 * dz * dz
-    g0, g1, g2 = origins[:, 0] - a0, direction[0] - a1, -a2  # g0 + g1 t + g2 t^2 = 0
+    g0, g1, g2 = origins[..., 0] - a0, direction[..., 0] - a1, -a2  # g0 + g1 t + g2 t^2 = 0
     with np.errstate(all="ignore"):
         linear = np.where(g1 != 0, -g0 / g1, np.inf)
         root = np.sqrt(np.maximum(g1 * g1 - 4 * g2 * g0, 0.0))
@@ -73,25 +76,26 @@ def ray_hits(coef: np.ndarray, origins: np.ndarray, direction: np.ndarray) -> np
     return np.where(t >= 0, t, np.inf)
 
 
-def predict_contact(coef: np.ndarray, distance: np.ndarray, depth: np.ndarray, relative: np.ndarray) -> np.ndarray:
-    """(K, 3) the surface points (current sensor frame, m) the sampled gel pixels would touch at the pose `relative`
-    (4 x 4, in the current sensor frame), on the height field `coef` with the patch `distance` of `fit_height_field`
-    and the current (ROWS * COLS,) `depth` frame (m), after the world's back-off to Z_RANGE."""
-    origins = _RAY_ORIGINS @ relative[:3, :3].T + relative[:3, 3]
-    direction = relative[:3, 0]
+def predict_contact(coef: np.ndarray, distance: np.ndarray, depth: np.ndarray,
+                    relatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the sampled gel pixels would touch at each of the (M, 4, 4) poses `relatives` (in the current sensor
+    frame), on the height field `coef` with the patch `distance` of `fit_height_field` and the current
+    (ROWS * COLS,) `depth` frame (m), after the world's back-off to Z_RANGE: the (M, K, 3) ray hits (current
+    sensor frame, m) and the (M, K) mask of those that touch."""
+    origins = np.stack([_RAY_ORIGINS @ relative[:3, :3].T + relative[:3, 3] for relative in relatives])
+    direction = relatives[:, None, :3, 0]
     t = ray_hits(coef, origins, direction)
-    hit = origins + np.where(np.isfinite(t), t, 0.0)[:, None] * direction
-    gel_y, gel_z = np.clip(hit[:, 1], -GEL_WIDTH / 2, GEL_WIDTH / 2), np.clip(hit[:, 2], 0.0, GEL_HEIGHT)
+    hit = origins + np.where(np.isfinite(t), t, 0.0)[..., None] * direction
+    gel_y, gel_z = np.clip(hit[..., 1], -GEL_WIDTH / 2, GEL_WIDTH / 2), np.clip(hit[..., 2], 0.0, GEL_HEIGHT)
     col = np.minimum(((gel_y + GEL_WIDTH / 2) / GEL_WIDTH * COLS).astype(int), COLS - 1)
     row = np.minimum(((GEL_HEIGHT - gel_z) / GEL_HEIGHT * ROWS).astype(int), ROWS - 1)
     pixel = row * COLS + col  # the current gel pixel over each hit (the nearest one for a hit beyond the gel)
-    beyond = np.hypot(hit[:, 1] - gel_y, hit[:, 2] - gel_z)  # m outside the gel's rectangle
-    seen_free = (beyond == 0) & (depth[pixel] <= 0) & (hit[:, 0] < PIXELS[0, 0] - CONTACT_FLOOR)
+    beyond = np.hypot(hit[..., 1] - gel_y, hit[..., 2] - gel_z)  # m outside the gel's rectangle
+    seen_free = (beyond == 0) & (depth[pixel] <= 0) & (hit[..., 0] < PIXELS[0, 0] - CONTACT_FLOOR)
     trusted = np.isfinite(t) & (distance[pixel] + beyond <= EXTRAPOLATION) & ~seen_free
     push = np.where(trusted, RAY_BACKSET - t, -np.inf)  # how far the surface reaches past the gel plane
-    if push.max() < CONTACT_FLOOR:
-        return hit[:0]
-    return hit[push >= CONTACT_FLOOR + max(0.0, push.max() - Z_RANGE)]  # the floor after the world's back-off
+    deepest = push.max(axis=1, keepdims=True)
+    return hit, push >= CONTACT_FLOOR + np.maximum(0.0, deepest - Z_RANGE)  # the floor after the world's back-off
 
 
 class SurfaceLookahead:
@@ -115,13 +119,13 @@ class SurfaceLookahead:
             self.failed.add(self.pending)
         self.pending = None
         if added:
-            idx = _voxels(new)
+            idx = _voxels(new)[0]
             for offset in _BALL:
                 near = idx + offset
                 self.covered[near[:, 0], near[:, 1], near[:, 2]] = True
         pose = np.asarray(info["pose"])
         probes = _FREE_PROBES[depth[_SAMPLE] <= 0] @ pose[:3, :3].T + pose[:3, 3]
-        idx = _voxels(probes)
+        idx = _voxels(probes)[0]
         self.free[idx[:, 0], idx[:, 1], idx[:, 2]] = True
 
     def gains(self, depth: np.ndarray, info: dict, allowed: np.ndarray) -> np.ndarray | None:
@@ -133,16 +137,20 @@ class SurfaceLookahead:
         coef, distance = fit
         pose = np.asarray(info["pose"])
         key, (t_step, r_step), to_current = pose_key(pose), step_sizes(info), np.linalg.inv(pose)
+        moves = [move for move in range(TOUCH_RECOVERY) if allowed[move] and (key, move) not in self.failed]
         gains = np.full(TOUCH_RECOVERY, -1)
-        for move in range(TOUCH_RECOVERY):
-            if not allowed[move] or (key, move) in self.failed:
-                continue
-            touched = predict_contact(coef, distance, depth, to_current @ apply_action(pose, move, t_step, r_step))
-            idx = _voxels(touched @ pose[:3, :3].T + pose[:3, 3])
-            idx = idx[~self.free[idx[:, 0], idx[:, 1], idx[:, 2]]]
-            ball = (idx[:, None, :] + _BALL[None]).reshape(-1, 3)
-            ball = np.unique(np.ravel_multi_index(ball.T, self.covered.shape))
-            gains[move] = int(np.count_nonzero(~self.covered.ravel()[ball])) // GAIN_UNIT
+        if not moves:
+            return gains
+        relatives = np.stack([to_current @ apply_action(pose, move, t_step, r_step) for move in moves])
+        hits, touches = predict_contact(coef, distance, depth, relatives)
+        touched = [hit[touch] @ pose[:3, :3].T + pose[:3, 3] for hit, touch in zip(hits, touches)]
+        idx, inside = _voxels(np.concatenate(touched))
+        label = np.repeat(np.arange(len(moves)), [len(points) for points in touched])[inside]
+        keep = ~self.free[idx[:, 0], idx[:, 1], idx[:, 2]]
+        ball = np.ravel_multi_index((idx[keep, None, :] + _BALL[None]).reshape(-1, 3).T, self.covered.shape)
+        cells = np.unique(np.repeat(label[keep], len(_BALL)) * self.covered.size + ball)  # (move, voxel) pairs
+        new = cells[~self.covered.ravel()[cells % self.covered.size]] // self.covered.size
+        gains[moves] = np.bincount(new, minlength=len(moves)) // GAIN_UNIT
         return gains
 
     def choose(self, depth: np.ndarray, info: dict, probs: np.ndarray) -> int | None:

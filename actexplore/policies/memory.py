@@ -54,6 +54,11 @@ def pose_key(pose: np.ndarray) -> tuple:
     return tuple(np.floor(gel / 0.004).astype(int)) + tuple(np.round(pose[:3, 0] * 3).astype(int))
 
 
+def voxel_index(points: np.ndarray) -> np.ndarray:
+    """(..., 3) int64 indices of the map voxels that hold the (..., 3) world points (m); may lie outside the grid."""
+    return np.floor((np.asarray(points, dtype=float) - GRID_ORIGIN) / VOXEL).astype(np.int64)
+
+
 class VoxelMap:
     """Observed points on a dense 2.5 mm grid (0.5 m a side), with a one-voxel dilation and frontier voxels
     (the rim of the observed surface)."""
@@ -71,7 +76,7 @@ class VoxelMap:
 
     def _index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) voxel indices of world points and the mask of those inside the grid."""
-        idx = np.floor((np.asarray(points, dtype=float) - GRID_ORIGIN) / VOXEL).astype(np.int64)
+        idx = voxel_index(points)
         inside = np.all((idx >= 1) & (idx < GRID_CELLS - 2), axis=-1)
         return idx, inside
 
