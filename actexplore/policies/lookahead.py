@@ -30,6 +30,7 @@ _RAY_ORIGINS = PIXELS[_SAMPLE] - np.array([RAY_BACKSET, 0.0, 0.0])  # sensor fra
 _FREE_PROBES = PIXELS[_SAMPLE] - np.array([0.001, 0.0, 0.0])  # 1 mm behind the gel plane: free where a pixel reads nothing
 # voxel offsets within 5 mm (2 voxels) of a point: the coverage ball
 _BALL = np.array([[i, j, k] for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3) if i * i + j * j + k * k <= 5])
+_BALL_FLAT = _BALL @ np.array([GRID_CELLS * GRID_CELLS, GRID_CELLS, 1])  # the same offsets in the raveled grid
 _MARGIN = 2  # voxels kept clear of the grid's faces for the ball
 
 
@@ -143,14 +144,16 @@ class SurfaceLookahead:
             return gains
         relatives = np.stack([to_current @ apply_action(pose, move, t_step, r_step) for move in moves])
         hits, touches = predict_contact(coef, distance, depth, relatives)
-        touched = [hit[touch] @ pose[:3, :3].T + pose[:3, 3] for hit, touch in zip(hits, touches)]
-        idx, inside = _voxels(np.concatenate(touched))
-        label = np.repeat(np.arange(len(moves)), [len(points) for points in touched])[inside]
+        idx, inside = _voxels(hits[touches] @ pose[:3, :3].T + pose[:3, 3])
+        label = np.nonzero(touches)[0][inside]  # the index in `moves` of each voxel
         keep = ~self.free[idx[:, 0], idx[:, 1], idx[:, 2]]
-        ball = np.ravel_multi_index((idx[keep, None, :] + _BALL[None]).reshape(-1, 3).T, self.covered.shape)
-        cells = np.unique(np.repeat(label[keep], len(_BALL)) * self.covered.size + ball)  # (move, voxel) pairs
-        new = cells[~self.covered.ravel()[cells % self.covered.size]] // self.covered.size
-        gains[moves] = np.bincount(new, minlength=len(moves)) // GAIN_UNIT
+        size = self.covered.size  # (move, voxel) pairs are coded as label * size + flat voxel index
+        touched = np.unique(label[keep] * size + np.ravel_multi_index(idx[keep].T, self.covered.shape))
+        label, voxel = np.divmod(touched, size)
+        ball = (voxel[:, None] + _BALL_FLAT).ravel()  # the voxels within 5 mm of each touched one
+        uncovered = ~self.covered.ravel()[ball]
+        new = np.unique(np.repeat(label, len(_BALL))[uncovered] * size + ball[uncovered])
+        gains[moves] = np.bincount(new // size, minlength=len(moves)) // GAIN_UNIT
         return gains
 
     def choose(self, depth: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
