@@ -10,8 +10,8 @@ from scipy.spatial import cKDTree
 from actexplore.env import ExplorationEnv
 from actexplore.env.actions import apply_action
 from actexplore.policies import PolicyError, load_policy
-from actexplore.policies.lookahead import _SAMPLE, fit_height_field, predict_contact
-from actexplore.policies.memory import pose_key
+from actexplore.policies.lookahead import _BALL, _SAMPLE, GAIN_UNIT, MIN_GAIN, fit_height_field, predict_contact
+from actexplore.policies.memory import GRID_ORIGIN, VOXEL, pose_key
 from actexplore.shapes import load_shape_or_object
 from actexplore.sim.world import SimWorld
 
@@ -67,6 +67,41 @@ def test_look_ahead_takes_moves_that_add_surface_and_drops_those_that_did_not():
                 break
         assert looked >= 20, choose
         assert added >= 0.7 * looked, (choose, added, looked)
+    env.close()
+
+
+def test_gains_count_the_uncovered_voxels_near_each_predicted_contact():
+    """The batched gains equal a move-by-move count: the distinct voxels within 5 mm of the predicted contact that no
+    observed point covers, skipping contact in voxels seen free, in 5 mm cubes; -1 for a move not allowed."""
+    env = ExplorationEnv(load_shape_or_object("tall-box"), iou_stop=None, horizon=200)
+    policy = load_policy("bundled:amb-tts-mem+look", seed=0)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    compared = positive = 0
+    for _ in range(200):
+        action = policy.act(obs, info)  # observes the frame into the look-ahead's grids
+        depth, look = policy._newest_depth(obs), policy.lookahead
+        fit = fit_height_field(depth)
+        if info["touching"] and fit is not None:
+            pose = np.asarray(info["pose"])
+            allowed = np.arange(12) != 3
+            gains = look.gains(depth, info, allowed)
+            for move in range(12):
+                relative = np.linalg.inv(pose) @ apply_action(pose, move, info["translation_step"], info["rotation_step"])
+                hits, touches = predict_contact(*fit, depth, relative[None])
+                voxels = {tuple(v) for v in np.floor((hits[0, touches[0]] @ pose[:3, :3].T + pose[:3, 3] - GRID_ORIGIN) / VOXEL).astype(int)
+                          if not look.free[tuple(v)]}
+                near = {tuple(np.add(v, offset)) for v in voxels for offset in _BALL}
+                expected = sum(not look.covered[v] for v in near) // GAIN_UNIT
+                if (pose_key(pose), move) in look.failed or not allowed[move]:
+                    expected = -1
+                assert gains[move] == expected, move
+            compared += 1
+            positive += gains.max() >= MIN_GAIN
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert compared >= 50 and positive >= 10
     env.close()
 
 
