@@ -15,7 +15,7 @@ from actexplore.policies.heuristic import HeuristicPolicy
 from actexplore.policies.navigator import ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb"  # the best bundled policy in docs/learning.md (eighteenth session)
+DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look"  # the best bundled policy in docs/learning.md (twenty-fourth session)
 
 NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb", "+look"
 LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
