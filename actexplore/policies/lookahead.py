@@ -120,10 +120,8 @@ class SurfaceLookahead:
             self.failed.add(self.pending)
         self.pending = None
         if added:
-            idx = _voxels(new)[0]
-            for offset in _BALL:
-                near = idx + offset
-                self.covered[near[:, 0], near[:, 1], near[:, 2]] = True
+            flat = np.ravel_multi_index(_voxels(new)[0].T, self.covered.shape)
+            self.covered.reshape(-1)[(flat[:, None] + _BALL_FLAT).ravel()] = True  # a view: marks the grid
         pose = np.asarray(info["pose"])
         probes = _FREE_PROBES[depth[_SAMPLE] <= 0] @ pose[:3, :3].T + pose[:3, 3]
         idx = _voxels(probes)[0]
