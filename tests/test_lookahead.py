@@ -32,7 +32,7 @@ def test_height_field_predicts_where_each_move_touches(name):
         reading = probe.move_to(commanded)
         if reading.refused:
             continue
-        hits, touches = predict_contact(coef, distance, depth, (np.linalg.inv(pose) @ commanded)[None])
+        hits, touches, _ = predict_contact(coef, distance, depth, (np.linalg.inv(pose) @ commanded)[None])
         predicted = hits[0, touches[0]] @ pose[:3, :3].T + pose[:3, 3]
         touching = int(np.count_nonzero(reading.depth.ravel()[_SAMPLE] > 0))
         assert (len(predicted) > 0) == (touching > 0), move
@@ -70,14 +70,32 @@ def test_look_ahead_takes_moves_that_add_surface_and_drops_those_that_did_not():
     env.close()
 
 
+def _uncovered_near(look, fit, depth, pose, relative) -> tuple[int, float]:
+    """The distinct voxels within 5 mm of the predicted contact at `relative` that no observed point covers,
+    skipping contact in voxels seen free, and the predicted back-off (m): one pose at a time, with sets."""
+    hits, touches, backoff = predict_contact(*fit, depth, relative[None])
+    voxels = {tuple(v) for v in np.floor((hits[0, touches[0]] @ pose[:3, :3].T + pose[:3, 3] - GRID_ORIGIN) / VOXEL).astype(int)
+              if not look.free[tuple(v)]}
+    near = {tuple(np.add(v, offset)) for v in voxels for offset in _BALL}
+    return sum(not look.covered[v] for v in near), backoff[0]
+
+
 def test_gains_count_the_uncovered_voxels_near_each_predicted_contact():
     """The batched gains equal a move-by-move count: the distinct voxels within 5 mm of the predicted contact that no
-    observed point covers, skipping contact in voxels seen free, in 5 mm cubes; -1 for a move not allowed."""
+    observed point covers, skipping contact in voxels seen free, in 5 mm cubes; -1 for a move not allowed. Where no
+    move reaches MIN_GAIN, each move's gain is the most that a second move after it (backed off, not undoing it)
+    covers (`+look2`)."""
     env = ExplorationEnv(load_shape_or_object("tall-box"), iou_stop=None, horizon=200)
-    policy = load_policy("bundled:amb-tts-mem+look", seed=0)
+    for spec in ("bundled:amb-tts-mem+look", "bundled:amb-tts-mem+look2"):
+        _check_gains(env, load_policy(spec, seed=0), two_moves=spec.endswith("2"))
+    env.close()
+
+
+def _check_gains(env, policy, two_moves: bool) -> None:
+    """Play 200 steps of `policy` and check its look-ahead's gains at every step that has a patch to fit."""
     obs, info = env.reset(seed=0)
     policy.reset()
-    compared = positive = 0
+    compared = positive = seconds = 0
     for _ in range(200):
         action = policy.act(obs, info)  # observes the frame into the look-ahead's grids
         depth, look = policy._newest_depth(obs), policy.lookahead
@@ -85,30 +103,36 @@ def test_gains_count_the_uncovered_voxels_near_each_predicted_contact():
         if info["touching"] and fit is not None:
             pose = np.asarray(info["pose"])
             allowed = np.arange(12) != 3
-            gains = look.gains(depth, info, allowed)
-            for move in range(12):
-                relative = np.linalg.inv(pose) @ apply_action(pose, move, info["translation_step"], info["rotation_step"])
-                hits, touches = predict_contact(*fit, depth, relative[None])
-                voxels = {tuple(v) for v in np.floor((hits[0, touches[0]] @ pose[:3, :3].T + pose[:3, 3] - GRID_ORIGIN) / VOXEL).astype(int)
-                          if not look.free[tuple(v)]}
-                near = {tuple(np.add(v, offset)) for v in voxels for offset in _BALL}
-                expected = sum(not look.covered[v] for v in near) // GAIN_UNIT
-                if (pose_key(pose), move) in look.failed or not allowed[move]:
-                    expected = -1
-                assert gains[move] == expected, move
+            usable = [m for m in range(12) if allowed[m] and (pose_key(pose), m) not in look.failed]
+            local = [apply_action(np.eye(4), m, info["translation_step"], info["rotation_step"]) for m in range(12)]
+            one = {m: _uncovered_near(look, fit, depth, pose, local[m]) for m in usable}
+            expected = np.full(12, -1)
+            for m in usable:
+                expected[m] = one[m][0] // GAIN_UNIT
+            if two_moves and usable and expected.max() < MIN_GAIN:
+                for m in usable:
+                    first = local[m].copy()
+                    first[:3, 3] -= one[m][1] * first[:3, 0]
+                    expected[m] = max(_uncovered_near(look, fit, depth, pose, first @ local[s])[0]
+                                      for s in range(12) if s != m ^ 1) // GAIN_UNIT
+                seconds += expected.max() >= MIN_GAIN
+            assert list(look.gains(depth, info, allowed)) == list(expected)
             compared += 1
-            positive += gains.max() >= MIN_GAIN
+            positive += expected.max() >= MIN_GAIN
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
-    assert compared >= 50 and positive >= 10
-    env.close()
+    assert compared >= 50 and positive >= 10 and (seconds >= 3 or not two_moves), (compared, positive, seconds)
 
 
 def test_look_suffix_needs_a_learned_model_with_the_newest_frame():
     assert load_policy("bundled:amb-tts+look", seed=0).lookahead is not None  # no memory needed
+    assert not load_policy("bundled:amb-tts+look", seed=0).lookahead.two_moves
+    assert load_policy("bundled:amb-tts+look2", seed=0).lookahead.two_moves
     assert load_policy("bundled:amb-tts-mem", seed=0).lookahead is None
     with pytest.raises(PolicyError, match="newest depth frame"):
         load_policy("bundled:amb-tta+look")
     with pytest.raises(PolicyError, match="learned models only"):
         load_policy("heuristic+look")
+    with pytest.raises(PolicyError, match="one look-ahead"):
+        load_policy("bundled:amb-tts+look+look2")

@@ -1,8 +1,9 @@
 """Policies by name: `random`, `heuristic`, `bundled:<name>` (actexplore/weights/<name>/model.zip) or a path to a
 model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the frontier pull to a learned model
 with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model, `<model>+look`
-the surface look-ahead to a depth or tts model (LearnedPolicy), and `<policy>+nav` wraps any policy in the
-ProbeNavigator; all six: `bundled:amb-tts-mem+tilt+pull+climb+look+visits+nav`."""
+the surface look-ahead to a depth or tts model (LearnedPolicy; `+look2` the same, two moves deep where one move finds
+nothing), and `<policy>+nav` wraps any policy in the ProbeNavigator; all six:
+`bundled:amb-tts-mem+tilt+pull+climb+look2+visits+nav`."""
 
 from __future__ import annotations
 
@@ -17,8 +18,9 @@ from actexplore.policies.navigator import ProbeNavigator
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look"  # the best bundled policy in docs/learning.md (twenty-fourth session)
 
-NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb", "+look"
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
+LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
@@ -82,11 +84,16 @@ def split_suffixes(spec: str) -> tuple[str, str]:
     return base, spec[len(base):]
 
 
+def _parts(suffixes: str) -> list[str]:
+    """The single suffixes of a run of them: `+tilt+look2` -> [`+tilt`, `+look2`]."""
+    return ["+" + part for part in suffixes.split("+")[1:]]
+
+
 def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str | None:
     """Why the suffixes of `spec` do not apply to its base policy, or None. `learned`: the base is a model;
     `config`: its card's training config (None: not known before loading it)."""
     base, suffixes = split_suffixes(spec)
-    parts = ["+" + part for part in suffixes.split("+")[1:]]
+    parts = _parts(suffixes)
     if len(set(parts)) < len(parts):
         return f"each suffix goes at most once: not {spec!r}"
     if NAV_SUFFIX in parts[:-1]:
@@ -96,14 +103,17 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
         return f"{options} applies to learned models only, not to {base!r}"
     if config is not None and not config.get("memory") and (TILT_SUFFIX in parts or PULL_SUFFIX in parts):
         return f"{TILT_SUFFIX} and {PULL_SUFFIX} need a model trained with memory; {base!r} has none"
-    if config is not None and config.get("state") not in ("depth", "tts") and LOOK_SUFFIX in parts:
-        return f"{LOOK_SUFFIX} needs the newest depth frame in the state (depth or tts); {base!r} was trained on {config.get('state')}"
+    looks = [part for part in parts if part in (LOOK_SUFFIX, LOOK2_SUFFIX)]
+    if len(looks) > 1:
+        return f"one look-ahead, {LOOK_SUFFIX} or {LOOK2_SUFFIX}: not {spec!r}"
+    if config is not None and config.get("state") not in ("depth", "tts") and looks:
+        return f"{looks[0]} needs the newest depth frame in the state (depth or tts); {base!r} was trained on {config.get('state')}"
     return None
 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+climb`, `+look`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
@@ -116,15 +126,16 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
+    parts = _parts(suffixes)
     try:
         return LearnedPolicy(path, seed, name=spec.removeprefix("bundled:") if spec.startswith("bundled:") else None,
-                             visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in suffixes else 0.0,
-                             novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in suffixes else 0.0,
-                             frontier_pull=FRONTIER_PULL if PULL_SUFFIX in suffixes else 0.0,
-                             wall_climb=CLIMB_SUFFIX in suffixes, look_ahead=LOOK_SUFFIX in suffixes)
+                             visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in parts else 0.0,
+                             novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in parts else 0.0,
+                             frontier_pull=FRONTIER_PULL if PULL_SUFFIX in parts else 0.0,
+                             wall_climb=CLIMB_SUFFIX in parts, look_ahead=2 if LOOK2_SUFFIX in parts else 1 if LOOK_SUFFIX in parts else 0)
     except Exception as exc:  # a corrupt or foreign zip, +tilt / +pull on a model without memory and card, +look on tta
         raise PolicyError(f"could not load model {path}: {exc}") from None
 

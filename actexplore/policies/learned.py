@@ -50,9 +50,10 @@ class LearnedPolicy(Policy):
     face towards that surface (CLIMB), unless the world refused that turn from this pose key before. `rank`
     puts it first.
 
-    `look_ahead` (a model on the `depth` or `tts` state, which holds the newest frame) acts after the wall climb:
-    while the gel touches, the move a SurfaceLookahead predicts to cover the most new surface on a height field
-    fitted to the contact patch is taken when that gain is at least MIN_GAIN; ties go to the model's probabilities.
+    `look_ahead` 1 or 2 (a model on the `depth` or `tts` state, which holds the newest frame) acts after the wall
+    climb: while the gel touches, the move a SurfaceLookahead predicts to cover the most new surface on a height
+    field fitted to the contact patch is taken when that gain is at least MIN_GAIN; ties go to the model's
+    probabilities. With 2, where no move reaches MIN_GAIN, a move's gain is that of its best second move.
     `rank` puts it first.
 
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
@@ -66,7 +67,7 @@ class LearnedPolicy(Policy):
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
                  visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, wall_climb: bool = False,
-                 look_ahead: bool = False, feasible_only: bool = True):
+                 look_ahead: int = 0, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -87,7 +88,7 @@ class LearnedPolicy(Policy):
         if look_ahead and self.state_kind not in ("depth", "tts"):
             state = self.state_kind or "unknown: no card"
             raise ValueError(f"the look-ahead needs the newest depth frame: a depth or tts model, not {self.path} ({state})")
-        self.lookahead = SurfaceLookahead() if look_ahead else None
+        self.lookahead = SurfaceLookahead(two_moves=look_ahead == 2) if look_ahead else None
         self.features: np.ndarray | None = None  # the memory's (43,) features at the last step
         self.reset()
 

@@ -1,12 +1,14 @@
-"""A one-move look-ahead on a local surface model: which move would touch the most surface not yet covered.
+"""A look-ahead on a local surface model: which move would touch the most surface not yet covered (one or two moves on).
 
 The gel's current contact patch is the only surface the sensor knows near it. `SurfaceLookahead` fits a height
 field to that patch (in the sensor frame: the surface's x as a quadric in the gel's y and z, a plane for a small
 patch), casts the gel's rays against it from the pose each of the 12 moves leads to, applies the world's compliance
 (the deepest pixel backed off to Z_RANGE), and counts the 2.5 mm voxels within 5 mm (the coverage radius of
-METHOD.md) of the predicted contact points that no observed point covers yet. The height field is trusted only
-EXTRAPOLATION beyond the patch, and not where the gel now sees no contact, nor in voxels seen free before. A move
-that was chosen this way from a pose and added no points is not chosen from that pose again.
+METHOD.md) of the predicted contact points that no observed point covers yet. Where no move reaches MIN_GAIN, it
+can look two moves ahead (`two_moves`): each move's gain is then the most that a second move after it would cover
+(the first move backed off as the world would). The height field is trusted only EXTRAPOLATION beyond the patch, and not where the
+gel now sees no contact, nor in voxels seen free before. A move that was chosen this way from a pose and added no
+points is not chosen from that pose again.
 
 It reads what a robot has: the newest depth frame and the env's `info` (pose, new_points, touching, step sizes).
 """
@@ -16,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from actexplore.env.actions import TOUCH_RECOVERY, apply_action
+from actexplore.env.actions import TOUCH_RECOVERY, apply_action, opposite
 from actexplore.policies.base import step_sizes
 from actexplore.policies.memory import GRID_CELLS, pose_key, voxel_index
 from actexplore.sim.sensor import CONTACT_FLOOR, GEL_HEIGHT, GEL_WIDTH, PIXELS, RAY_BACKSET, ROWS, COLS, Z_RANGE
@@ -95,14 +97,16 @@ def predict_contact(coef: np.ndarray, distance: np.ndarray, depth: np.ndarray,
     seen_free = (beyond == 0) & (depth[pixel] <= 0) & (hit[..., 0] < PIXELS[0, 0] - CONTACT_FLOOR)
     trusted = np.isfinite(t) & (distance[pixel] + beyond <= EXTRAPOLATION) & ~seen_free
     push = np.where(trusted, RAY_BACKSET - t, -np.inf)  # how far the surface reaches past the gel plane
-    deepest = push.max(axis=1, keepdims=True)
-    return hit, push >= CONTACT_FLOOR + np.maximum(0.0, deepest - Z_RANGE)  # the floor after the world's back-off
+    backoff = np.maximum(0.0, push.max(axis=1) - Z_RANGE)
+    return hit, push >= CONTACT_FLOOR + backoff[:, None], backoff
 
 
 class SurfaceLookahead:
-    """One episode's look-ahead: call `observe` with every step's newest frame and `info`, then `choose`."""
+    """One episode's look-ahead: call `observe` with every step's newest frame and `info`, then `choose`.
+    `two_moves`: where no move reaches MIN_GAIN, gain counts the best second move after each move."""
 
-    def __init__(self):
+    def __init__(self, two_moves: bool = False):
+        self.two_moves = two_moves
         self.reset()
 
     def reset(self) -> None:
@@ -128,31 +132,48 @@ class SurfaceLookahead:
         self.free[idx[:, 0], idx[:, 1], idx[:, 2]] = True
 
     def gains(self, depth: np.ndarray, info: dict, allowed: np.ndarray) -> np.ndarray | None:
-        """(12,) predicted gain of each move in GAIN_UNITs (-1 where not `allowed` or failed before), or None
-        without a patch to fit."""
+        """(12,) predicted gain of each move in GAIN_UNITs (-1 where not `allowed` or failed before): what its contact
+        covers, or (`two_moves`), where no move reaches MIN_GAIN, the most that the contact of a second move after it
+        covers; None without a patch to fit."""
         fit = fit_height_field(depth)
         if fit is None:
             return None
-        coef, distance = fit
         pose = np.asarray(info["pose"])
-        key, (t_step, r_step), to_current = pose_key(pose), step_sizes(info), np.linalg.inv(pose)
+        key = pose_key(pose)
         moves = [move for move in range(TOUCH_RECOVERY) if allowed[move] and (key, move) not in self.failed]
         gains = np.full(TOUCH_RECOVERY, -1)
         if not moves:
             return gains
-        relatives = np.stack([to_current @ apply_action(pose, move, t_step, r_step) for move in moves])
-        hits, touches = predict_contact(coef, distance, depth, relatives)
+        local = np.stack([apply_action(np.eye(4), move, *step_sizes(info)) for move in range(TOUCH_RECOVERY)])
+        new, backoff = self._uncovered(fit, depth, pose, local[moves])
+        gains[moves] = new // GAIN_UNIT
+        if gains.max() >= MIN_GAIN or not self.two_moves:
+            return gains
+        firsts = local[moves]  # each first move, backed off as the world would, then every move but its undoing
+        firsts[:, :3, 3] -= backoff[:, None] * firsts[:, :3, 0]
+        pairs = [(i, m) for i, move in enumerate(moves) for m in range(TOUCH_RECOVERY) if m != opposite(move)]
+        first, second = np.array(pairs).T
+        best = np.zeros(len(moves), dtype=int)
+        np.maximum.at(best, first, self._uncovered(fit, depth, pose, firsts[first] @ local[second])[0])
+        gains[moves] = best // GAIN_UNIT
+        return gains
+
+    def _uncovered(self, fit: tuple[np.ndarray, np.ndarray], depth: np.ndarray, pose: np.ndarray,
+                   relatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) voxels within 5 mm of the predicted contact at each of the (M, 4, 4) poses `relatives` (in the
+        current sensor frame, at world `pose`) that no observed point covers, skipping contact in voxels seen
+        free, and the (M,) back-off of `predict_contact` (m)."""
+        hits, touches, backoff = predict_contact(*fit, depth, relatives)
         idx, inside = _voxels(hits[touches] @ pose[:3, :3].T + pose[:3, 3])
-        label = np.nonzero(touches)[0][inside]  # the index in `moves` of each voxel
+        label = np.nonzero(touches)[0][inside]  # the index in `relatives` of each voxel
         keep = ~self.free[idx[:, 0], idx[:, 1], idx[:, 2]]
-        size = self.covered.size  # (move, voxel) pairs are coded as label * size + flat voxel index
+        size = self.covered.size  # (pose, voxel) pairs are coded as label * size + flat voxel index
         touched = np.unique(label[keep] * size + np.ravel_multi_index(idx[keep].T, self.covered.shape))
         label, voxel = np.divmod(touched, size)
         ball = (voxel[:, None] + _BALL_FLAT).ravel()  # the voxels within 5 mm of each touched one
         uncovered = ~self.covered.ravel()[ball]
         new = np.unique(np.repeat(label, len(_BALL))[uncovered] * size + ball[uncovered])
-        gains[moves] = np.bincount(new // size, minlength=len(moves)) // GAIN_UNIT
-        return gains
+        return np.bincount(new // size, minlength=len(relatives)), backoff
 
     def choose(self, depth: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
         """The move with the largest predicted gain, ties to the larger of the (13,) `probs` (0 = not allowed),
