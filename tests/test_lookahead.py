@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from actexplore.env import ExplorationEnv
 from actexplore.env.actions import apply_action
-from actexplore.policies import DEFAULT_POLICY, PolicyError, load_policy
+from actexplore.policies import PolicyError, load_policy
 from actexplore.policies.lookahead import _BALL, _SAMPLE, GAIN_UNIT, MIN_GAIN, fit_height_field, predict_contact
 from actexplore.policies.memory import GRID_ORIGIN, VOXEL, pose_key
 from actexplore.shapes import load_shape_or_object
@@ -50,7 +50,7 @@ def test_look_ahead_takes_moves_that_add_surface_and_drops_those_that_did_not():
     `rank` puts its choice first."""
     env = ExplorationEnv(load_shape_or_object("tall-box"), iou_stop=None, horizon=150)
     for choose in ("act", "rank"):
-        policy = load_policy(DEFAULT_POLICY, seed=0)
+        policy = load_policy("bundled:amb-tts-mem+tilt+pull+climb+look", seed=0)
         obs, info = env.reset(seed=0)
         policy.reset()
         looked = added = 0
