@@ -6,9 +6,9 @@ patch), casts the gel's rays against it from the pose each of the 12 moves leads
 (the deepest pixel backed off to Z_RANGE), and counts the 2.5 mm voxels within 5 mm (the coverage radius of
 METHOD.md) of the predicted contact points that no observed point covers yet. Where no move reaches MIN_GAIN, it
 can look two moves ahead (`two_moves`): each move's gain is then the most that a second move after it would cover
-(the first move backed off as the world would). The height field is trusted only EXTRAPOLATION beyond the patch, and not where the
-gel now sees no contact, nor in voxels seen free before. A move that was chosen this way from a pose and added no
-points is not chosen from that pose again.
+(the first move backed off as the world would). The height field is trusted only EXTRAPOLATION beyond the patch,
+and not where the gel now sees no contact, nor in voxels seen free before. A move that was chosen this way from a
+pose and added no points is not chosen from that pose again.
 
 It reads what a robot has: the newest depth frame and the env's `info` (pose, new_points, touching, step sizes).
 """
