@@ -15,6 +15,8 @@ It reads what a robot has: the newest depth frame and the env's `info` (pose, ne
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
@@ -42,6 +44,14 @@ def _voxels(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     idx = voxel_index(points)
     inside = np.all((idx >= _MARGIN) & (idx < GRID_CELLS - _MARGIN), axis=1)
     return idx[inside], inside
+
+
+@lru_cache(maxsize=4)
+def _move_transforms(translation_step: float, rotation_step: float) -> np.ndarray:
+    """(12, 4, 4) each move's pose in the sensor frame before it (m, rad): the same from every pose; read only."""
+    transforms = np.stack([apply_action(np.eye(4), move, translation_step, rotation_step) for move in range(TOUCH_RECOVERY)])
+    transforms.setflags(write=False)  # shared by every call
+    return transforms
 
 
 def fit_height_field(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -144,7 +154,7 @@ class SurfaceLookahead:
         gains = np.full(TOUCH_RECOVERY, -1)
         if not moves:
             return gains
-        local = np.stack([apply_action(np.eye(4), move, *step_sizes(info)) for move in range(TOUCH_RECOVERY)])
+        local = _move_transforms(*step_sizes(info))
         new, backoff = self._uncovered(fit, depth, pose, local[moves])
         gains[moves] = new // GAIN_UNIT
         if gains.max() >= MIN_GAIN or not self.two_moves:
