@@ -36,6 +36,7 @@ _FREE_PROBES = PIXELS[_SAMPLE] - np.array([0.001, 0.0, 0.0])  # 1 mm behind the 
 _BALL = np.array([[i, j, k] for i in range(-2, 3) for j in range(-2, 3) for k in range(-2, 3) if i * i + j * j + k * k <= 5])
 _BALL_FLAT = _BALL @ np.array([GRID_CELLS * GRID_CELLS, GRID_CELLS, 1])  # the same offsets in the raveled grid
 _MARGIN = 2  # voxels kept clear of the grid's faces for the ball
+_OPPOSITE = np.array([opposite(move) for move in range(TOUCH_RECOVERY)])  # the move that undoes each move
 
 
 def _voxels(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,8 +162,10 @@ class SurfaceLookahead:
             return gains
         firsts = local[moves]  # each first move, backed off as the world would, then every move but its undoing
         firsts[:, :3, 3] -= backoff[:, None] * firsts[:, :3, 0]
-        pairs = [(i, m) for i, move in enumerate(moves) for m in range(TOUCH_RECOVERY) if m != opposite(move)]
-        first, second = np.array(pairs).T
+        first = np.repeat(np.arange(len(moves)), TOUCH_RECOVERY)  # index into `moves`
+        second = np.tile(np.arange(TOUCH_RECOVERY), len(moves))
+        undoes = second == _OPPOSITE[moves][first]
+        first, second = first[~undoes], second[~undoes]
         best = np.zeros(len(moves), dtype=int)
         np.maximum.at(best, first, self._uncovered(fit, depth, pose, firsts[first] @ local[second])[0])
         gains[moves] = best // GAIN_UNIT
