@@ -221,6 +221,50 @@ def test_wall_climb_turns_the_gel_towards_the_wall_that_refused_a_slide():
         load_policy("heuristic+climb")
 
 
+def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_reached():
+    """`+seek`: once SEEK_AFTER touching steps in a row added no points and the look-ahead has nothing (here: no
+    patch), the slide towards the nearest frontier voxel is ranked first and taken; a rim reached is given up."""
+    from actexplore.policies.learned import SEEK_AFTER, SLIDES
+    from actexplore.sim.sensor import GEL_CENTRE
+
+    env = ExplorationEnv("cube", iou_stop=None, horizon=30)
+    obs, info = env.reset(seed=0)  # out of contact: a blank frame, so the look-ahead has no patch to fit
+    env.close()
+    pose = np.asarray(info["pose"])
+    gel, (_, y, z) = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3], pose[:3, :3].T
+    grid = np.linspace(-0.06, 0.06, 121)
+    a, b = (g.ravel() for g in np.meshgrid(grid, grid))
+
+    def observe_disc(offset: float) -> dict:
+        """The info of a step that observed a 4 cm disc in the gel's plane, centred `offset` m along -y of the gel."""
+        disc = (a + offset) ** 2 + b**2 < 0.04**2
+        return dict(info, touching=True, action=0, new_points=gel + 0.001 * pose[:3, 0] + np.outer(a[disc], y) + np.outer(b[disc], z))
+
+    seeker, plain = load_policy("bundled:amb-tts-mem+look2+seek", seed=0), load_policy("bundled:amb-tts-mem+look2", seed=0)
+    assert seeker.rim_seek and not plain.rim_seek
+    covered = observe_disc(0.01)  # its rim 30 mm from the gel centre along +y
+    nothing = dict(covered, new_points=np.empty((0, 3)))
+    assert seeker.rank(obs, covered) == plain.rank(obs, covered)
+    for _ in range(SEEK_AFTER - 1):  # not yet stalled
+        assert seeker.rank(obs, nothing) == plain.rank(obs, nothing)
+    assert seeker.rank(obs, nothing)[0] == SLIDES[0] != plain.rank(obs, nothing)[0]  # +y, towards the rim
+    assert seeker.act(obs, nothing) == SLIDES[0] and not seeker.given_up.any()
+    plain.act(obs, nothing)
+    lifted = dict(nothing, touching=False)  # out of contact the seek does not act
+    assert seeker.rank(obs, lifted) == plain.rank(obs, lifted)
+
+    seeker.reset()
+    near = observe_disc(0.035)  # its rim 5 mm from the gel centre along +y: reached, so given up
+    seeker.rank(obs, near)
+    for _ in range(SEEK_AFTER):
+        first = seeker.rank(obs, dict(near, new_points=np.empty((0, 3))))[0]
+    assert seeker.given_up.any() and first in SLIDES[2:]  # along the rim, to the nearest rim voxel not given up
+    with pytest.raises(PolicyError, match="needs \\+look or \\+look2"):
+        load_policy("bundled:amb-tts-mem+seek")
+    with pytest.raises(PolicyError, match="need a model trained with memory"):
+        load_policy("bundled:amb-tts-bc+look+seek")
+
+
 def test_learned_policy_never_moves_out_of_the_workspace():
     """Moves that would leave the workspace rank last and are never taken (METHOD.md's robot rule)."""
     policy = load_policy(DEFAULT_POLICY, seed=0)

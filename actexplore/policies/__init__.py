@@ -2,8 +2,8 @@
 model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the frontier pull to a learned model
 with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model, `<model>+look`
 the surface look-ahead to a depth or tts model (LearnedPolicy; `+look2` the same, two moves deep where one move finds
-nothing), and `<policy>+nav` wraps any policy in the ProbeNavigator; all six:
-`bundled:amb-tts-mem+tilt+pull+climb+look2+visits+nav`."""
+nothing), `<model>+seek` the rim seek where the look-ahead finds nothing (a model with memory and a look-ahead), and
+`<policy>+nav` wraps any policy in the ProbeNavigator; all seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav`."""
 
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look"  # the best bundled 
 
 NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+SEEK_SUFFIX = "+seek"  # the rim seek when stalled
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
@@ -101,11 +102,13 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
     options = suffixes.removesuffix(NAV_SUFFIX)
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
-    if config is not None and not config.get("memory") and (TILT_SUFFIX in parts or PULL_SUFFIX in parts):
-        return f"{TILT_SUFFIX} and {PULL_SUFFIX} need a model trained with memory; {base!r} has none"
+    if config is not None and not config.get("memory") and {TILT_SUFFIX, PULL_SUFFIX, SEEK_SUFFIX} & set(parts):
+        return f"{TILT_SUFFIX}, {PULL_SUFFIX} and {SEEK_SUFFIX} need a model trained with memory; {base!r} has none"
     looks = [part for part in parts if part in (LOOK_SUFFIX, LOOK2_SUFFIX)]
     if len(looks) > 1:
         return f"one look-ahead, {LOOK_SUFFIX} or {LOOK2_SUFFIX}: not {spec!r}"
+    if SEEK_SUFFIX in parts and not looks:
+        return f"{SEEK_SUFFIX} acts where the look-ahead finds nothing: it needs {LOOK_SUFFIX} or {LOOK2_SUFFIX}, not {spec!r}"
     if config is not None and config.get("state") not in ("depth", "tts") and looks:
         return f"{looks[0]} needs the newest depth frame in the state (depth or tts); {base!r} was trained on {config.get('state')}"
     return None
@@ -113,7 +116,7 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+seek`, `+visits` and `+nav` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
@@ -126,7 +129,7 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +seek, +visits, +nav)")
     from actexplore.policies.learned import LearnedPolicy
 
     parts = _parts(suffixes)
@@ -135,8 +138,8 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
                              visit_penalty=VISIT_PENALTY if VISITS_SUFFIX in parts else 0.0,
                              novelty_tilt=NOVELTY_TILT if TILT_SUFFIX in parts else 0.0,
                              frontier_pull=FRONTIER_PULL if PULL_SUFFIX in parts else 0.0,
-                             wall_climb=CLIMB_SUFFIX in parts, look_ahead=2 if LOOK2_SUFFIX in parts else 1 if LOOK_SUFFIX in parts else 0)
-    except Exception as exc:  # a corrupt or foreign zip, +tilt / +pull on a model without memory and card, +look on tta
+                             wall_climb=CLIMB_SUFFIX in parts, rim_seek=SEEK_SUFFIX in parts, look_ahead=2 if LOOK2_SUFFIX in parts else 1 if LOOK_SUFFIX in parts else 0)
+    except Exception as exc:  # a corrupt or foreign zip, +tilt / +pull / +seek on a model without memory and card, +look on tta
         raise PolicyError(f"could not load model {path}: {exc}") from None
 
 

@@ -14,14 +14,18 @@ from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.lookahead import SurfaceLookahead
-from actexplore.policies.memory import FRONTIER_DIRECTION, ExplorationMemory, pose_key
-from actexplore.sim.sensor import COLS, Z_RANGE
+from actexplore.policies.memory import FRONTIER_DIRECTION, GRID_CELLS, GRID_ORIGIN, VOXEL, ExplorationMemory, pose_key
+from actexplore.sim.sensor import COLS, GEL_CENTRE, Z_RANGE
 
 SLIDES = [2, 3, 4, 5]  # +y, -y, +z, -z: the moves along the gel's face, which the novelty tilt and the frontier pull favour
 NOTHING_NEW = 0.05  # the frontier pull acts while every slide's novelty is below this
 # the wall climb: a refused slide -> the turn that tilts the gel's face towards the surface ahead
 # (+y -> +rz, -y -> -rz, +z -> -ry, -z -> +ry; a turn about +y takes the gel normal towards -z)
 CLIMB = {2: 10, 3: 11, 4: 9, 5: 8}
+# the rim seek: after SEEK_AFTER steps without new points, slide towards the nearest frontier voxel not given up,
+# where that direction's component along the slide is at least SEEK_ALIGN; frontier voxels the gel centre comes
+# within SEEK_REACHED (m) of while stalled are given up, by SEEK_CELL (m) cells of the memory's grid
+SEEK_AFTER, SEEK_ALIGN, SEEK_REACHED, SEEK_CELL = 40, 0.3, 0.008, 0.010
 
 
 class LearnedPolicy(Policy):
@@ -56,6 +60,13 @@ class LearnedPolicy(Policy):
     probabilities. With 2, where no move reaches MIN_GAIN, a move's gain is that of its best second move.
     `rank` puts it first.
 
+    `rim_seek` (a model with memory and a look-ahead) acts where the look-ahead finds nothing: once SEEK_AFTER steps
+    in a row added no points while the gel touches, it takes the feasible slide most directly towards the nearest
+    frontier voxel (the rim of the observed surface), if that direction lies along the gel's face (SEEK_ALIGN).
+    A rim the gel centre reaches while still stalled is given up, so the seek heads for the next one. Unlike the
+    frontier pull it does not wait for every slide's novelty to vanish, which a footprint over free space (beyond
+    an edge) never lets happen. `rank` puts it first.
+
     `feasible_only` (on by default) gives no probability to a move that would take the sensor out of the
     workspace (`info["workspace"]`), which ends an episode, nor to a move the world refused (`info["refused"]`)
     from the same pose key earlier in the episode, which would leave the sensor where it is again: the rule
@@ -67,7 +78,7 @@ class LearnedPolicy(Policy):
 
     def __init__(self, path: str | Path, seed: int | None = None, stochastic: bool = True, name: str | None = None,
                  visit_penalty: float = 0.0, novelty_tilt: float = 0.0, frontier_pull: float = 0.0, wall_climb: bool = False,
-                 look_ahead: int = 0, feasible_only: bool = True):
+                 look_ahead: int = 0, rim_seek: bool = False, feasible_only: bool = True):
         from actexplore.train import load_algorithm
 
         torch.set_num_threads(1)
@@ -81,10 +92,12 @@ class LearnedPolicy(Policy):
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
         self.visit_penalty, self.novelty_tilt, self.frontier_pull = visit_penalty, novelty_tilt, frontier_pull
-        self.wall_climb, self.feasible_only = wall_climb, feasible_only
+        self.wall_climb, self.feasible_only, self.rim_seek = wall_climb, feasible_only, rim_seek
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
-        if (novelty_tilt > 0 or frontier_pull > 0) and self.memory is None:
-            raise ValueError(f"the novelty tilt and the frontier pull need a model trained with memory; {self.path} has none")
+        if (novelty_tilt > 0 or frontier_pull > 0 or rim_seek) and self.memory is None:
+            raise ValueError(f"the novelty tilt, the frontier pull and the rim seek need a model trained with memory; {self.path} has none")
+        if rim_seek and not look_ahead:
+            raise ValueError("the rim seek acts where the look-ahead finds nothing: it needs a look-ahead")
         if look_ahead and self.state_kind not in ("depth", "tts"):
             state = self.state_kind or "unknown: no card"
             raise ValueError(f"the look-ahead needs the newest depth frame: a depth or tts model, not {self.path} ({state})")
@@ -98,6 +111,7 @@ class LearnedPolicy(Policy):
         self.visits: dict[tuple, int] = defaultdict(int)  # pose key -> visits, for a model without memory
         self.refused: set[tuple] = set()  # (pose key, action) pairs the world refused
         self.last_contact_pose: np.ndarray | None = None
+        self.given_up = np.zeros((round(GRID_CELLS * VOXEL / SEEK_CELL),) * 3, dtype=bool)  # the rim seek's cells
         if self.memory is not None:
             self.memory.reset()
         if self.lookahead is not None:
@@ -200,11 +214,34 @@ class LearnedPolicy(Policy):
         return np.asarray(obs, dtype=float)[:, :COLS].ravel() * Z_RANGE
 
     def _rule(self, obs: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
-        """The wall climb's turn, else the look-ahead's move, else None; call after `_weighted`."""
+        """The wall climb's turn, else the look-ahead's move, else the rim seek's slide, else None; call after `_weighted`."""
         climb = self._climb(info)
         if climb is not None or self.lookahead is None:
             return climb
-        return self.lookahead.choose(self._newest_depth(obs), info, probs)
+        look = self.lookahead.choose(self._newest_depth(obs), info, probs)
+        if look is not None or not self.rim_seek:
+            return look
+        return self._seek(info, probs)
+
+    def _seek(self, info: dict, probs: np.ndarray) -> int | None:
+        """The rim seek's slide (see the class doc), or None; call after `_weighted` and the look-ahead."""
+        if not info.get("touching") or self.memory.since_new < SEEK_AFTER or not len(self.memory.map.frontier):
+            return None
+        frontier = self.memory.map.frontier
+        pose = np.asarray(info["pose"])
+        gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
+        cells = tuple(np.floor((frontier - GRID_ORIGIN) / SEEK_CELL).astype(int).T)  # the frontier voxels' cells
+        distance = np.linalg.norm(frontier - gel, axis=1)
+        self.given_up[tuple(c[distance < SEEK_REACHED] for c in cells)] = True
+        alive = ~self.given_up[cells]
+        if not alive.any():
+            return None
+        target = frontier[alive][np.argmin(distance[alive])]
+        _, toward_y, toward_z = pose[:3, :3].T @ (target - gel) / np.linalg.norm(target - gel)  # sensor frame, unit
+        along = np.array([toward_y, -toward_y, toward_z, -toward_z])
+        along[probs[SLIDES] <= 0] = -np.inf  # infeasible slides
+        best = int(np.argmax(along))
+        return SLIDES[best] if along[best] >= SEEK_ALIGN else None
 
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         probs = self._weighted(obs, info)
