@@ -111,7 +111,8 @@ class LearnedPolicy(Policy):
         self.visits: dict[tuple, int] = defaultdict(int)  # pose key -> visits, for a model without memory
         self.refused: set[tuple] = set()  # (pose key, action) pairs the world refused
         self.last_contact_pose: np.ndarray | None = None
-        self.given_up = np.zeros((round(GRID_CELLS * VOXEL / SEEK_CELL),) * 3, dtype=bool)  # the rim seek's cells
+        cells = round(GRID_CELLS * VOXEL / SEEK_CELL)  # per axis of the memory's grid
+        self.given_up = np.zeros((cells,) * 3, dtype=bool) if self.rim_seek else None  # the rim seek's given-up cells
         if self.memory is not None:
             self.memory.reset()
         if self.lookahead is not None:
