@@ -214,12 +214,12 @@ class LearnedPolicy(Policy):
         """(ROWS * COLS,) the newest frame's depth (m) of a depth or tts state (normalised by Z_RANGE, newest first)."""
         return np.asarray(obs, dtype=float)[:, :COLS].ravel() * Z_RANGE
 
-    def _rule(self, obs: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
+    def _rule(self, info: dict, probs: np.ndarray) -> int | None:
         """The wall climb's turn, else the look-ahead's move, else the rim seek's slide, else None; call after `_weighted`."""
         climb = self._climb(info)
         if climb is not None or self.lookahead is None:
             return climb
-        look = self.lookahead.choose(self._newest_depth(obs), info, probs)
+        look = self.lookahead.choose(info, probs)
         if look is not None or not self.rim_seek:
             return look
         return self._seek(info, probs)
@@ -247,12 +247,12 @@ class LearnedPolicy(Policy):
     def rank(self, obs: np.ndarray, info: dict) -> list[int]:
         probs = self._weighted(obs, info)
         order = [int(a) for a in np.argsort(-probs, kind="stable")]
-        first = self._rule(obs, info, probs)
+        first = self._rule(info, probs)
         return order if first is None else [first] + [a for a in order if a != first]
 
     def act(self, obs: np.ndarray, info: dict) -> int:
         probs = self._weighted(obs, info)
-        first = self._rule(obs, info, probs)
+        first = self._rule(info, probs)
         if first is not None:
             return first
         if not self.stochastic:

@@ -126,9 +126,12 @@ class SurfaceLookahead:
         self.failed: set[tuple] = set()  # (pose key, move) chosen here that added no points
         self.pending: tuple | None = None  # the last chosen (pose key, move), judged at the next observe
         self.chosen = 0  # moves chosen this episode
+        self.depth: np.ndarray | None = None  # the (ROWS * COLS,) depth frame (m) of the last observe
 
     def observe(self, depth: np.ndarray, info: dict) -> None:
-        """Take one step's (ROWS * COLS,) depth frame (m) and `info`: mark the covered and the free voxels."""
+        """Take one step's (ROWS * COLS,) depth frame (m) and `info`: mark the covered and the free voxels, and keep
+        the frame for `choose`."""
+        self.depth = depth
         new = info.get("new_points")
         added = new is not None and len(new) > 0
         if self.pending is not None and not added:
@@ -188,12 +191,13 @@ class SurfaceLookahead:
         new = np.unique(np.repeat(label, len(_BALL))[uncovered] * size + ball[uncovered])
         return np.bincount(new // size, minlength=len(relatives)), backoff
 
-    def choose(self, depth: np.ndarray, info: dict, probs: np.ndarray) -> int | None:
-        """The move with the largest predicted gain, ties to the larger of the (13,) `probs` (0 = not allowed),
-        while the gel touches and that gain is at least MIN_GAIN; else None."""
+    def choose(self, info: dict, probs: np.ndarray) -> int | None:
+        """The move with the largest predicted gain from the frame of the last `observe` (this step's, with its `info`),
+        ties to the larger of the (13,) `probs` (0 = not allowed), while the gel touches and that gain is at least
+        MIN_GAIN; else None."""
         if not info.get("touching"):
             return None
-        gains = self.gains(depth, info, probs[:TOUCH_RECOVERY] > 0)
+        gains = self.gains(self.depth, info, probs[:TOUCH_RECOVERY] > 0)
         if gains is None or gains.max() < MIN_GAIN:
             return None
         move = int(np.argmax(gains + 1e-6 * probs[:TOUCH_RECOVERY]))
