@@ -221,9 +221,10 @@ def test_wall_climb_turns_the_gel_towards_the_wall_that_refused_a_slide():
         load_policy("heuristic+climb")
 
 
-def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_reached():
+def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_reached_or_looped_to():
     """`+seek`: once SEEK_AFTER touching steps in a row added no points and the look-ahead has nothing (here: no
-    patch), the slide towards the nearest frontier voxel is ranked first and taken; a rim reached is given up."""
+    patch), the slide towards the nearest frontier voxel is ranked first and taken; a rim sought from the pose the
+    seek is back at, and a rim reached, are given up."""
     from actexplore.policies.learned import SEEK_AFTER, SLIDES
     from actexplore.sim.sensor import GEL_CENTRE
 
@@ -247,11 +248,11 @@ def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_r
     assert seeker.rank(obs, covered) == plain.rank(obs, covered)
     for _ in range(SEEK_AFTER - 1):  # not yet stalled
         assert seeker.rank(obs, nothing) == plain.rank(obs, nothing)
-    assert seeker.rank(obs, nothing)[0] == SLIDES[0] != plain.rank(obs, nothing)[0]  # +y, towards the rim
-    assert seeker.act(obs, nothing) == SLIDES[0] and not seeker.given_up.any()
-    plain.act(obs, nothing)
+    assert seeker.act(obs, nothing) == SLIDES[0] != plain.act(obs, nothing)  # +y, towards the rim
+    assert not seeker.given_up.any()
     lifted = dict(nothing, touching=False)  # out of contact the seek does not act
     assert seeker.rank(obs, lifted) == plain.rank(obs, lifted)
+    assert seeker.rank(obs, nothing)[0] == SLIDES[0] and seeker.given_up.any()  # back at the pose it sought that rim from
 
     seeker.reset()
     near = observe_disc(0.035)  # its rim 5 mm from the gel centre along +y: reached, so given up

@@ -63,7 +63,8 @@ class LearnedPolicy(Policy):
     `rim_seek` (a model with memory and a look-ahead) acts where the look-ahead finds nothing: once SEEK_AFTER steps
     in a row added no points while the gel touches, it takes the feasible slide most directly towards the nearest
     frontier voxel (the rim of the observed surface), if that direction lies along the gel's face (SEEK_ALIGN).
-    A rim the gel centre reaches while still stalled is given up, so the seek heads for the next one. Unlike the
+    A rim the gel centre reaches while still stalled is given up, so the seek heads for the next one; so is a rim
+    the seek sought from the pose key it is at now, earlier in the same stall (the way there led back). Unlike the
     frontier pull it does not wait for every slide's novelty to vanish, which a footprint over free space (beyond
     an edge) never lets happen. `rank` puts it first.
 
@@ -113,6 +114,7 @@ class LearnedPolicy(Policy):
         self.last_contact_pose: np.ndarray | None = None
         cells = round(GRID_CELLS * VOXEL / SEEK_CELL)  # per axis of the memory's grid
         self.given_up = np.zeros((cells,) * 3, dtype=bool) if self.rim_seek else None  # the rim seek's given-up cells
+        self.sought: dict[tuple, set[tuple]] = {}  # the rim seek's pose key -> the cells it sought from there, this stall
         if self.memory is not None:
             self.memory.reset()
         if self.lookahead is not None:
@@ -216,6 +218,8 @@ class LearnedPolicy(Policy):
 
     def _rule(self, info: dict, probs: np.ndarray) -> int | None:
         """The wall climb's turn, else the look-ahead's move, else the rim seek's slide, else None; call after `_weighted`."""
+        if self.rim_seek and self.memory.since_new < SEEK_AFTER:
+            self.sought.clear()  # not stalled: the next stall starts afresh
         climb = self._climb(info)
         if climb is not None or self.lookahead is None:
             return climb
@@ -230,14 +234,18 @@ class LearnedPolicy(Policy):
             return None
         frontier = self.memory.map.frontier
         pose = np.asarray(info["pose"])
-        gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-        cells = tuple(np.floor((frontier - GRID_ORIGIN) / SEEK_CELL).astype(int).T)  # the frontier voxels' cells
+        gel, key = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3], pose_key(pose)
+        cells = np.floor((frontier - GRID_ORIGIN) / SEEK_CELL).astype(int)  # (F, 3) the frontier voxels' cells
         distance = np.linalg.norm(frontier - gel, axis=1)
-        self.given_up[tuple(c[distance < SEEK_REACHED] for c in cells)] = True
-        alive = ~self.given_up[cells]
+        self.given_up[tuple(cells[distance < SEEK_REACHED].T)] = True
+        for cell in self.sought.get(key, ()):  # back where it sought these rims from: that way leads here again
+            self.given_up[cell] = True
+        alive = ~self.given_up[tuple(cells.T)]
         if not alive.any():
             return None
-        target = frontier[alive][np.argmin(distance[alive])]
+        nearest = np.flatnonzero(alive)[np.argmin(distance[alive])]
+        self.sought.setdefault(key, set()).add(tuple(cells[nearest]))
+        target = frontier[nearest]
         _, toward_y, toward_z = pose[:3, :3].T @ (target - gel) / np.linalg.norm(target - gel)  # sensor frame, unit
         along = np.array([toward_y, -toward_y, toward_z, -toward_z])
         along[probs[SLIDES] <= 0] = -np.inf  # infeasible slides
