@@ -16,7 +16,7 @@ from actexplore.policies.heuristic import HeuristicPolicy
 from actexplore.policies.navigator import ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look"  # the best bundled policy in docs/learning.md (twenty-fourth session)
+DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bundled policy in docs/learning.md (twenty-seventh session)
 
 NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
