@@ -96,7 +96,7 @@ def predict_contact(coef: np.ndarray, distance: np.ndarray, depth: np.ndarray,
     frame), on the height field `coef` with the patch `distance` of `fit_height_field` and the current
     (ROWS * COLS,) `depth` frame (m), after the world's back-off to Z_RANGE: the (M, K, 3) ray hits (current
     sensor frame, m) and the (M, K) mask of those that touch."""
-    origins = np.stack([_RAY_ORIGINS @ relative[:3, :3].T + relative[:3, 3] for relative in relatives])
+    origins = _RAY_ORIGINS @ relatives[:, :3, :3].transpose(0, 2, 1) + relatives[:, None, :3, 3]  # (M, K, 3)
     direction = relatives[:, None, :3, 0]
     t = ray_hits(coef, origins, direction)
     hit = origins + np.where(np.isfinite(t), t, 0.0)[..., None] * direction
