@@ -242,24 +242,24 @@ def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_r
         return dict(info, touching=True, action=0, new_points=gel + 0.001 * pose[:3, 0] + np.outer(a[disc], y) + np.outer(b[disc], z))
 
     seeker, plain = load_policy("bundled:amb-tts-mem+look2+seek", seed=0), load_policy("bundled:amb-tts-mem+look2", seed=0)
-    assert seeker.rim_seek and not plain.rim_seek
+    assert seeker.rim_seek is not None and plain.rim_seek is None
     covered = observe_disc(0.01)  # its rim 30 mm from the gel centre along +y
     nothing = dict(covered, new_points=np.empty((0, 3)))
     assert seeker.rank(obs, covered) == plain.rank(obs, covered)
     for _ in range(SEEK_AFTER - 1):  # not yet stalled
         assert seeker.rank(obs, nothing) == plain.rank(obs, nothing)
     assert seeker.act(obs, nothing) == SLIDES[0] != plain.act(obs, nothing)  # +y, towards the rim
-    assert not seeker.given_up.any()
+    assert not seeker.rim_seek.given_up.any()
     lifted = dict(nothing, touching=False)  # out of contact the seek does not act
     assert seeker.rank(obs, lifted) == plain.rank(obs, lifted)
-    assert seeker.rank(obs, nothing)[0] == SLIDES[0] and seeker.given_up.any()  # back at the pose it sought that rim from
+    assert seeker.rank(obs, nothing)[0] == SLIDES[0] and seeker.rim_seek.given_up.any()  # back at the pose it sought that rim from
 
     seeker.reset()
     near = observe_disc(0.035)  # its rim 5 mm from the gel centre along +y: reached, so given up
     seeker.rank(obs, near)
     for _ in range(SEEK_AFTER):
         first = seeker.rank(obs, dict(near, new_points=np.empty((0, 3))))[0]
-    assert seeker.given_up.any() and first in SLIDES[2:]  # along the rim, to the nearest rim voxel not given up
+    assert seeker.rim_seek.given_up.any() and first in SLIDES[2:]  # along the rim, to the nearest rim voxel not given up
     with pytest.raises(PolicyError, match="needs \\+look or \\+look2"):
         load_policy("bundled:amb-tts-mem+seek")
     with pytest.raises(PolicyError, match="need a model trained with memory"):

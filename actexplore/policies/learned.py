@@ -60,7 +60,7 @@ class LearnedPolicy(Policy):
     probabilities. With 2, where no move reaches MIN_GAIN, a move's gain is that of its best second move.
     `rank` puts it first.
 
-    `rim_seek` (a model with memory and a look-ahead) acts where the look-ahead finds nothing: once SEEK_AFTER steps
+    `rim_seek` (a RimSeek; a model with memory and a look-ahead) acts where the look-ahead finds nothing: once SEEK_AFTER steps
     in a row added no points while the gel touches, it takes the feasible slide most directly towards the nearest
     frontier voxel (the rim of the observed surface), if that direction lies along the gel's face (SEEK_ALIGN).
     A rim the gel centre reaches while still stalled is given up, so the seek heads for the next one; so is a rim
@@ -93,7 +93,7 @@ class LearnedPolicy(Policy):
         self.state_kind = self.card.get("config", {}).get("state")
         self.name = name or self.card.get("name") or self.path.stem
         self.visit_penalty, self.novelty_tilt, self.frontier_pull = visit_penalty, novelty_tilt, frontier_pull
-        self.wall_climb, self.feasible_only, self.rim_seek = wall_climb, feasible_only, rim_seek
+        self.wall_climb, self.feasible_only = wall_climb, feasible_only
         self.memory = ExplorationMemory() if isinstance(self.model.observation_space, gym.spaces.Dict) else None
         if (novelty_tilt > 0 or frontier_pull > 0 or rim_seek) and self.memory is None:
             raise ValueError(f"the novelty tilt, the frontier pull and the rim seek need a model trained with memory; {self.path} has none")
@@ -103,6 +103,7 @@ class LearnedPolicy(Policy):
             state = self.state_kind or "unknown: no card"
             raise ValueError(f"the look-ahead needs the newest depth frame: a depth or tts model, not {self.path} ({state})")
         self.lookahead = SurfaceLookahead(two_moves=look_ahead == 2) if look_ahead else None
+        self.rim_seek = RimSeek(self.memory) if rim_seek else None
         self.features: np.ndarray | None = None  # the memory's (43,) features at the last step
         self.reset()
 
@@ -112,13 +113,9 @@ class LearnedPolicy(Policy):
         self.visits: dict[tuple, int] = defaultdict(int)  # pose key -> visits, for a model without memory
         self.refused: set[tuple] = set()  # (pose key, action) pairs the world refused
         self.last_contact_pose: np.ndarray | None = None
-        cells = round(GRID_CELLS * VOXEL / SEEK_CELL)  # per axis of the memory's grid
-        self.given_up = np.zeros((cells,) * 3, dtype=bool) if self.rim_seek else None  # the rim seek's given-up cells
-        self.sought: dict[tuple, set[tuple]] = {}  # the rim seek's pose key -> the cells it sought from there, this stall
-        if self.memory is not None:
-            self.memory.reset()
-        if self.lookahead is not None:
-            self.lookahead.reset()
+        for part in (self.memory, self.lookahead, self.rim_seek):
+            if part is not None:
+                part.reset()
 
     def adapt(self, obs: np.ndarray) -> np.ndarray:
         """The model's own state from a wider TTS state (80 x 60k, newest first): its first frame for
@@ -218,18 +215,55 @@ class LearnedPolicy(Policy):
 
     def _rule(self, info: dict, probs: np.ndarray) -> int | None:
         """The wall climb's turn, else the look-ahead's move, else the rim seek's slide, else None; call after `_weighted`."""
-        if self.rim_seek and self.memory.since_new < SEEK_AFTER:
-            self.sought.clear()  # not stalled: the next stall starts afresh
+        if self.rim_seek is not None:
+            self.rim_seek.observe()
         climb = self._climb(info)
         if climb is not None or self.lookahead is None:
             return climb
         look = self.lookahead.choose(info, probs)
-        if look is not None or not self.rim_seek:
+        if look is not None or self.rim_seek is None:
             return look
-        return self._seek(info, probs)
+        return self.rim_seek.choose(info, probs)
 
-    def _seek(self, info: dict, probs: np.ndarray) -> int | None:
-        """The rim seek's slide (see the class doc), or None; call after `_weighted` and the look-ahead."""
+    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
+        probs = self._weighted(obs, info)
+        order = [int(a) for a in np.argsort(-probs, kind="stable")]
+        first = self._rule(info, probs)
+        return order if first is None else [first] + [a for a in order if a != first]
+
+    def act(self, obs: np.ndarray, info: dict) -> int:
+        probs = self._weighted(obs, info)
+        first = self._rule(info, probs)
+        if first is not None:
+            return first
+        if not self.stochastic:
+            return int(np.argmax(probs))
+        probs = probs / probs.sum()
+        return int(self.rng.choice(N_ACTIONS, p=probs))
+
+
+class RimSeek:
+    """One episode's rim seek (LearnedPolicy's `rim_seek`): call `observe` every step, after the memory's update,
+    then `choose` where the look-ahead found nothing. It reads the memory's frontier and stall count."""
+
+    def __init__(self, memory: ExplorationMemory):
+        self.memory = memory
+        self.reset()
+
+    def reset(self) -> None:
+        cells = round(GRID_CELLS * VOXEL / SEEK_CELL)  # per axis of the memory's grid
+        self.given_up = np.zeros((cells,) * 3, dtype=bool)  # SEEK_CELL cells of frontier voxels given up
+        self.sought: dict[tuple, set[tuple]] = {}  # pose key -> the cells sought from there, this stall
+
+    def observe(self) -> None:
+        """Start afresh once not stalled: a step added points since SEEK_AFTER steps ago."""
+        if self.memory.since_new < SEEK_AFTER:
+            self.sought.clear()
+
+    def choose(self, info: dict, probs: np.ndarray) -> int | None:
+        """The slide most directly towards the nearest frontier voxel not given up, given the (13,) `probs`
+        (0 = infeasible), once stalled and while the gel touches, if that direction lies along the gel's face
+        (SEEK_ALIGN); else None."""
         if not info.get("touching") or self.memory.since_new < SEEK_AFTER or not len(self.memory.map.frontier):
             return None
         frontier = self.memory.map.frontier
@@ -251,19 +285,3 @@ class LearnedPolicy(Policy):
         along[probs[SLIDES] <= 0] = -np.inf  # infeasible slides
         best = int(np.argmax(along))
         return SLIDES[best] if along[best] >= SEEK_ALIGN else None
-
-    def rank(self, obs: np.ndarray, info: dict) -> list[int]:
-        probs = self._weighted(obs, info)
-        order = [int(a) for a in np.argsort(-probs, kind="stable")]
-        first = self._rule(info, probs)
-        return order if first is None else [first] + [a for a in order if a != first]
-
-    def act(self, obs: np.ndarray, info: dict) -> int:
-        probs = self._weighted(obs, info)
-        first = self._rule(info, probs)
-        if first is not None:
-            return first
-        if not self.stochastic:
-            return int(np.argmax(probs))
-        probs = probs / probs.sum()
-        return int(self.rng.choice(N_ACTIONS, p=probs))
