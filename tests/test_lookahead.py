@@ -10,10 +10,9 @@ from scipy.spatial import cKDTree
 from actexplore.env import ExplorationEnv
 from actexplore.env.actions import apply_action
 from actexplore.policies import PolicyError, load_policy
-from actexplore.policies.lookahead import _BALL, _SAMPLE, GAIN_UNIT, MIN_GAIN, QUADRIC_PIXELS, fit_height_field, predict_contact
+from actexplore.policies.lookahead import _BALL, _SAMPLE, GAIN_UNIT, MIN_GAIN, fit_height_field, predict_contact
 from actexplore.policies.memory import GRID_ORIGIN, VOXEL, pose_key
 from actexplore.shapes import load_shape_or_object
-from actexplore.sim.sensor import COLS, PIXELS
 from actexplore.sim.world import SimWorld
 
 
@@ -44,22 +43,6 @@ def test_height_field_predicts_where_each_move_touches(name):
     assert checked >= 8
     probe.close()
     env.close()
-
-
-def test_height_field_fit_is_the_least_squares_fit_of_the_patch():
-    """The centred normal equations give lstsq's fit: for a quadric patch, a plane patch (under QUADRIC_PIXELS) and
-    a patch on one row of pixels (degenerate: lstsq's least-norm fit)."""
-    rng = np.random.default_rng(0)
-    y, z = PIXELS[:, 1], PIXELS[:, 2]
-    for patch in (np.abs(y - 0.003) + np.abs(z - 0.01) < 0.004, np.abs(y) + np.abs(z - 0.02) < 0.0012, np.arange(len(PIXELS)) // COLS == 40):
-        quadric = patch.sum() >= QUADRIC_PIXELS
-        surface = 0.018 + 0.2 * y - 0.1 * z + 8 * y * y - 5 * y * z + 12 * z * z + rng.normal(0, 1e-5, len(y))
-        depth = np.where(patch, PIXELS[:, 0] - surface, 0.0)
-        terms = [np.ones_like(y), y, z] + ([y * y, y * z, z * z] if quadric else [])
-        expected = np.linalg.lstsq(np.column_stack(terms)[patch], (PIXELS[:, 0] - depth)[patch], rcond=None)[0]
-        coef = fit_height_field(depth)[0]
-        assert np.abs(np.column_stack(terms) @ (coef[:len(terms)] - expected)).max() < 1e-10  # m over the whole gel
-        assert not coef[len(terms):].any()
 
 
 def test_look_ahead_takes_moves_that_add_surface_and_drops_those_that_did_not():

@@ -29,7 +29,6 @@ EXTRAPOLATION = 0.010  # m: how far beyond the contact patch the fitted surface 
 MIN_PIXELS, QUADRIC_PIXELS = 10, 60  # contact pixels needed for a fit at all, and for a quadric rather than a plane
 GAIN_UNIT = 8  # voxels: gains are counted in 5 mm cubes (2 x 2 x 2 voxels), so near-equal moves tie
 MIN_GAIN = 3  # units: the look-ahead chooses only a move predicted to cover at least this much
-MAX_CONDITION = 1e6  # of the height-field fit's centred normal equations, above which lstsq fits it
 _SAMPLE = (np.arange(ROWS)[2::4, None] * COLS + np.arange(COLS)[None, 2::4]).ravel()  # 20 x 15 of the 80 x 60 pixels
 _RAY_ORIGINS = PIXELS[_SAMPLE] - np.array([RAY_BACKSET, 0.0, 0.0])  # sensor frame, as the world casts them
 _FREE_PROBES = PIXELS[_SAMPLE] - np.array([0.001, 0.0, 0.0])  # 1 mm behind the gel plane: free where a pixel reads nothing
@@ -63,34 +62,11 @@ def fit_height_field(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     on = depth > 0
     if on.sum() < MIN_PIXELS:
         return None
-    y, z, x = PIXELS[on, 1], PIXELS[on, 2], PIXELS[on, 0] - depth[on]
-    quadric = on.sum() >= QUADRIC_PIXELS
-    coef = _centred_fit(y, z, x, quadric)
-    if coef is None:  # a degenerate patch (on one or two rows, say): lstsq's least-norm fit
-        terms = [np.ones_like(y), y, z] + ([y * y, y * z, z * z] if quadric else [])
-        coef = np.linalg.lstsq(np.column_stack(terms), x, rcond=None)[0]
+    y, z = PIXELS[on, 1], PIXELS[on, 2]
+    terms = [np.ones_like(y), y, z] + ([y * y, y * z, z * z] if on.sum() >= QUADRIC_PIXELS else [])
+    coef = np.linalg.lstsq(np.column_stack(terms), PIXELS[on, 0] - depth[on], rcond=None)[0]
     distance = distance_transform_edt(~on.reshape(ROWS, COLS), sampling=(GEL_HEIGHT / ROWS, GEL_WIDTH / COLS)).ravel()
     return np.concatenate([coef, np.zeros(6 - len(coef))]), distance
-
-
-def _centred_fit(y: np.ndarray, z: np.ndarray, x: np.ndarray, quadric: bool) -> np.ndarray | None:
-    """The least-squares x = c0 + c1 y + c2 z (+ c3 y^2 + c4 yz + c5 z^2 if `quadric`) through (N,) points (m),
-    by the normal equations in coordinates centred on the patch and scaled by its extent (10x faster than lstsq, the
-    same fit to ~1e-12 m); None where those are ill conditioned (over MAX_CONDITION)."""
-    y0, z0 = y.mean(), z.mean()
-    wide, high = max(np.ptp(y), 1e-6), max(np.ptp(z), 1e-6)  # m
-    u, v = (y - y0) / wide, (z - z0) / high
-    design = np.column_stack([np.ones_like(u), u, v] + ([u * u, u * v, v * v] if quadric else []))
-    gram = design.T @ design
-    if np.linalg.cond(gram) > MAX_CONDITION:
-        return None
-    d = np.linalg.solve(gram, design.T @ x)
-    d1, d2 = d[1] / wide, d[2] / high
-    if not quadric:
-        return np.array([d[0] - d1 * y0 - d2 * z0, d1, d2])
-    c3, c4, c5 = d[3] / wide**2, d[4] / (wide * high), d[5] / high**2
-    c1, c2 = d1 - 2 * c3 * y0 - c4 * z0, d2 - 2 * c5 * z0 - c4 * y0
-    return np.array([d[0] - d1 * y0 - d2 * z0 + c3 * y0 * y0 + c4 * y0 * z0 + c5 * z0 * z0, c1, c2, c3, c4, c5])
 
 
 def ray_hits(coef: np.ndarray, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
