@@ -60,9 +60,10 @@ class LearnedPolicy(Policy):
     probabilities. With 2, where no move reaches MIN_GAIN, a move's gain is that of its best second move.
     `rank` puts it first.
 
-    `rim_seek` (a RimSeek; a model with memory and a look-ahead) acts where the look-ahead finds nothing: once SEEK_AFTER steps
-    in a row added no points while the gel touches, it takes the feasible slide most directly towards the nearest
-    frontier voxel (the rim of the observed surface), if that direction lies along the gel's face (SEEK_ALIGN).
+    `rim_seek` (a RimSeek; a model with memory and a look-ahead) acts where the look-ahead finds nothing: once
+    SEEK_AFTER steps in a row added no points while the gel touches, it takes the feasible slide most directly
+    towards the nearest frontier voxel (the rim of the observed surface), if that direction lies along the gel's
+    face (SEEK_ALIGN).
     A rim the gel centre reaches while still stalled is given up, so the seek heads for the next one; so is a rim
     the seek sought from the pose key it is at now, earlier in the same stall (the way there led back). Unlike the
     frontier pull it does not wait for every slide's novelty to vanish, which a footprint over free space (beyond
