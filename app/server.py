@@ -9,11 +9,18 @@ import signal
 from app.config import Settings
 
 
+def _exit_on_sigterm(signum: int, frame) -> None:
+    """Exit with status 128 + signum through SystemExit, so that the atexit handlers run (multiprocessing's
+    unlinks the worker channels' semaphores) rather than dying of the SIGTERM uvicorn re-raises after its shutdown."""
+    raise SystemExit(128 + signum)
+
+
 def serve(settings: Settings, log_level: str = "info") -> None:
     """Block serving until Ctrl-C / SIGTERM; live runs are then stopped and shown `interrupted`."""
     import uvicorn
 
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID` prints every thread's stack to the log
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)  # uvicorn handles it while serving, then restores and re-raises it
 
     from app.main import create_app
 

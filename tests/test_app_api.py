@@ -229,7 +229,7 @@ def test_restart_keeps_finished_runs_and_marks_live_ones_interrupted(tmp_path):
         srv2.stop()
 
 
-def test_demo_starts_an_exploration_at_once(tmp_path):
+def test_demo_starts_an_exploration_at_once_and_sigterm_exits_cleanly(tmp_path):
     srv = Server(tmp_path / "data", "--demo", viewer=False).start()
     try:
         (s,) = srv.client.get("/api/sessions").json()
@@ -239,3 +239,7 @@ def test_demo_starts_an_exploration_at_once(tmp_path):
         srv.wait_session(s["id"], ("running", "finished"))
     finally:
         srv.stop()
+    # SIGTERM ends the server through SystemExit (a death by the signal reads -15): its atexit handlers ran, so
+    # multiprocessing unlinked the worker channels' semaphores instead of leaving them to the resource tracker
+    assert srv.proc.returncode == 128 + signal.SIGTERM, srv.log_text()[-2000:]
+    assert "leaked semaphore" not in srv.log_text()
