@@ -8,7 +8,7 @@ REWARDS = ("tm", "am", "amb")
 
 def library_models() -> list[dict]:
     """Built-in and bundled policies of the library, as model rows (id, name, kind, state, reward, path, meta,
-    config, default), then the navigated `heuristic+nav` and the default policy when it is a `+nav` spec."""
+    config, default), then the navigated `heuristic+nav` and the default policy when it has suffixes."""
     from actexplore import policies
 
     rows = [{"id": name, "name": name, "kind": "builtin", "state": None, "reward": None, "path": None, "meta": {}, "config": {}}
@@ -29,7 +29,7 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav` suffixes (actexplore.policies);
+    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav`/`+fly` suffixes (actexplore.policies);
     None when its base is not listed; PolicyError naming the problem when the suffixes do not apply to it."""
     from actexplore import policies
 

@@ -153,7 +153,7 @@ class Runtime:
         return library_models() + trained
 
     def resolve_model(self, name: str) -> dict:
-        """The model row of a policy id or name, also with `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav` suffixes; NotFound when unknown."""
+        """The model row of a policy id or name, also with `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav`/`+fly` suffixes; NotFound when unknown."""
         from actexplore.policies import PolicyError
         from app.policies import with_suffixes
 

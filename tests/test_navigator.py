@@ -19,6 +19,20 @@ class PressOnly(Policy):
         return [FORWARD] + [a for a in range(13) if a != FORWARD]
 
 
+class TouchAndLeave(Policy):
+    """An explorer that presses forward until it touches, then only ever backs away: it stays out of contact."""
+
+    name = "touch-and-leave"
+
+    def reset(self):
+        self.touched = False
+
+    def rank(self, obs, info):
+        self.touched = self.touched or bool(info.get("touching"))
+        first = 1 if self.touched else FORWARD  # 1: -x, back along the gel normal
+        return [first] + [a for a in range(13) if a != first]
+
+
 def test_probe_lines_skip_the_explored_side_of_the_box():
     """Lines whose first 20 mm inside the box pass near observed points are left out; the rest enter the box."""
     from scipy.spatial import cKDTree
@@ -53,9 +67,35 @@ def test_a_flight_finds_new_surface_for_a_stalled_explorer():
     assert ious["navigated"] > 2 * ious["alone"]
 
 
+def test_fly_starts_a_flight_after_steps_out_of_contact():
+    """`lost_steps`: each flight starts once the gel has been out of contact that many steps in a row, and its
+    press touches the object again, so an explorer that leaves the surface covers more."""
+    ious = {}
+    for name, policy in [("alone", TouchAndLeave()), ("flying", ProbeNavigator(TouchAndLeave(), lost_steps=5))]:
+        env = ExplorationEnv("cube", iou_stop=None, horizon=600)
+        obs, info = env.reset(seed=0)
+        policy.reset()
+        lost, touches_after_flights = 0, 0
+        for _ in range(600):
+            flights = getattr(policy, "flights", 0)
+            obs, _, term, trunc, info = env.step(policy.act(obs, info))
+            if getattr(policy, "flights", 0) > flights:
+                assert lost >= 5  # out of contact 5 steps in a row when it took off
+            touches_after_flights += bool(info["touching"] and lost > 5)
+            lost = 0 if info["touching"] else lost + 1
+            if term or trunc:
+                break
+        ious[name] = info["iou"]
+        if name == "flying":
+            assert not info["left_workspace"] and policy.flights >= 2 and touches_after_flights >= 2
+    assert ious["flying"] > 1.5 * ious["alone"]
+
+
 def test_nav_specs_wrap_any_policy():
     policy = load_policy("heuristic+nav", seed=0)
     assert isinstance(policy, ProbeNavigator) and policy.name == "heuristic+nav"
+    flying = load_policy("heuristic+fly", seed=0)
+    assert isinstance(flying, ProbeNavigator) and flying.name == "heuristic+fly" and flying.lost_steps == 15
     assert policy_state("bundled:amb-tts-bc+nav") == "tts"
     env = ExplorationEnv("sphere", iou_stop=None, horizon=20)
     obs, info = env.reset(seed=0)

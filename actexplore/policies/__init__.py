@@ -3,7 +3,8 @@ model.zip. Suffixes: `<model>+tilt` adds the novelty tilt and `<model>+pull` the
 with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penalty to any learned model, `<model>+look`
 the surface look-ahead to a depth or tts model (LearnedPolicy; `+look2` the same, two moves deep where one move finds
 nothing), `<model>+seek` the rim seek where the look-ahead finds nothing (a model with memory and a look-ahead), and
-`<policy>+nav` wraps any policy in the ProbeNavigator; all seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav`."""
+`<policy>+nav` wraps any policy in the ProbeNavigator, which flies when stalled (`<policy>+fly`: after FLY_AFTER steps
+out of contact); all seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav` (or `+fly` last)."""
 
 from __future__ import annotations
 
@@ -21,10 +22,13 @@ DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bu
 NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
 SEEK_SUFFIX = "+seek"  # the rim seek when stalled
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before any +nav
+FLY_SUFFIX = "+fly"  # the probe navigator, flying after FLY_AFTER steps out of contact instead of when stalled
+NAVIGATOR_SUFFIXES = (NAV_SUFFIX, FLY_SUFFIX)  # one of them, last
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before +nav or +fly
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
+FLY_AFTER = 15  # steps in a row out of contact before a `+fly` flight, set before its runs (docs/learning.md, thirtieth session)
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -80,7 +84,7 @@ def _model_path(spec: str) -> Path | None:
 def split_suffixes(spec: str) -> tuple[str, str]:
     """(base policy, its suffixes): `bundled:amb-tts-mem+tilt+nav` -> (`bundled:amb-tts-mem`, `+tilt+nav`)."""
     base = spec
-    while base.endswith((NAV_SUFFIX, *LEARNED_SUFFIXES)):
+    while base.endswith((*NAVIGATOR_SUFFIXES, *LEARNED_SUFFIXES)):
         base = base.rsplit("+", 1)[0]
     return base, spec[len(base):]
 
@@ -97,9 +101,12 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
     parts = _parts(suffixes)
     if len(set(parts)) < len(parts):
         return f"each suffix goes at most once: not {spec!r}"
-    if NAV_SUFFIX in parts[:-1]:
-        return f"{NAV_SUFFIX} goes last, after {', '.join(LEARNED_SUFFIXES[:-1])} and {LEARNED_SUFFIXES[-1]}: not {spec!r}"
-    options = suffixes.removesuffix(NAV_SUFFIX)
+    navigators = [part for part in parts if part in NAVIGATOR_SUFFIXES]
+    if len(navigators) > 1:
+        return f"one navigator, {NAV_SUFFIX} or {FLY_SUFFIX}: not {spec!r}"
+    if navigators and parts[-1] != navigators[0]:
+        return f"{navigators[0]} goes last, after {', '.join(LEARNED_SUFFIXES[:-1])} and {LEARNED_SUFFIXES[-1]}: not {spec!r}"
+    options = suffixes.removesuffix(navigators[0]) if navigators else suffixes
     if options and not learned:
         return f"{options} applies to learned models only, not to {base!r}"
     if config is not None and not config.get("memory") and {TILT_SUFFIX, PULL_SUFFIX, SEEK_SUFFIX} & set(parts):
@@ -116,7 +123,7 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+seek`, `+visits` and `+nav` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+seek`, `+visits` and `+nav` or `+fly` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
@@ -125,11 +132,13 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         raise PolicyError(problem)
     if spec.endswith(NAV_SUFFIX):
         return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
+    if spec.endswith(FLY_SUFFIX):
+        return ProbeNavigator(load_policy(spec.removesuffix(FLY_SUFFIX), seed), lost_steps=FLY_AFTER)
     if not learned:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +seek, +visits, +nav)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +seek, +visits, +nav or +fly)")
     from actexplore.policies.learned import LearnedPolicy
 
     parts = _parts(suffixes)

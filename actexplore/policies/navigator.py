@@ -21,9 +21,10 @@ arrived over the last `stall_steps` steps, the navigator takes over for one flig
    A press the world refuses (the housing met a surface tilted away from the gel first) is
    retried with the gel tilted 15 degrees each way about its y and z axes.
 
-Any other refused move or a flight over `max_flight` steps ends the flight where the sensor is, and the
-explorer goes on from there. Touching new surface on the way hands back at once. The object's box
-is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
+With `lost_steps` (the `+fly` suffix) a flight starts instead once the gel has been out of contact for that
+many steps in a row. Any other refused move or a flight over `max_flight` steps ends the flight where the
+sensor is, and the explorer goes on from there. Touching new surface on the way hands back at once. The
+object's box is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
 shrunk back; the navigator uses nothing else of the object, only the pose, contact and observed points.
 """
 
@@ -79,12 +80,15 @@ def _box_crossing(origins: np.ndarray, direction: np.ndarray, box: np.ndarray) -
 
 
 class ProbeNavigator(Policy):
-    """`explorer` acts until it stalls; then one flight along the nearest untried probe line (module doc)."""
+    """`explorer` acts until it stalls (or, with `lost_steps`, until it has been out of contact that many steps
+    in a row); then one flight along the nearest untried probe line (module doc)."""
 
-    def __init__(self, explorer: Policy, stall_steps: int = 40, stall_points: int = 15, max_flight: int = 150):
+    def __init__(self, explorer: Policy, stall_steps: int = 40, stall_points: int = 15, max_flight: int = 150,
+                 lost_steps: int | None = None):
         self.explorer = explorer
-        self.name = f"{explorer.name}+nav"
+        self.name = f"{explorer.name}{'+nav' if lost_steps is None else '+fly'}"
         self.stall_steps, self.stall_points, self.max_flight = stall_steps, stall_points, max_flight
+        self.lost_steps = lost_steps
         self.reset()
 
     def reset(self) -> None:
@@ -100,12 +104,14 @@ class ProbeNavigator(Policy):
         self.plan: list = []
         self.flight_steps = 0
         self.flights = 0
+        self.lost = 0  # steps in a row out of contact
 
     def _ingest(self, info: dict) -> None:
         self.step, self.turn_step = step_sizes(info)
         points = info.get("new_points")
         count = 0 if points is None else len(points)
         self.recent.append(count)
+        self.lost = 0 if info.get("touching") else self.lost + 1
         if count:
             self.observed.append(np.asarray(points, dtype=float))
             self.outward.append(-np.asarray(info["pose"])[:3, 0])
@@ -278,6 +284,12 @@ class ProbeNavigator(Policy):
 
     # -- policy ----------------------------------------------------------------------------
 
+    def _flight_due(self) -> bool:
+        """Out of contact `lost_steps` steps in a row; without `lost_steps`, fewer than `stall_points` new points in `stall_steps` steps."""
+        if self.lost_steps is not None:
+            return self.lost >= self.lost_steps
+        return len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
+
     def _navigate(self, info: dict) -> int | None:
         """The navigator's move this step, or None to let the explorer act."""
         pose = np.asarray(info["pose"])
@@ -293,8 +305,9 @@ class ProbeNavigator(Policy):
                 self.plan = [("feel", queue)]
             elif info.get("refused") or found_surface or self.flight_steps > self.max_flight:
                 self.plan = []
-        elif len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points:
+        elif self._flight_due():
             self.recent.clear()
+            self.lost = 0
             if not self._start_flight(pose, workspace):
                 return None
         if not self.plan:
@@ -302,6 +315,7 @@ class ProbeNavigator(Policy):
         action = self._flight_action(pose, info, workspace)
         if action is None:
             self.recent.clear()
+            self.lost = 0
         return action
 
     def act(self, obs: np.ndarray, info: dict) -> int:
