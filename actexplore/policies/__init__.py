@@ -14,15 +14,14 @@ from typing import Callable
 
 from actexplore.policies.base import Policy, RandomPolicy
 from actexplore.policies.heuristic import HeuristicPolicy
-from actexplore.policies.navigator import ProbeNavigator
+from actexplore.policies.navigator import FLY_SUFFIX, NAV_SUFFIX, ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bundled policy in docs/learning.md (twenty-seventh session)
 
-NAV_SUFFIX, VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+nav", "+visits", "+tilt", "+pull", "+climb"
+VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
 SEEK_SUFFIX = "+seek"  # the rim seek when stalled
-FLY_SUFFIX = "+fly"  # the probe navigator, flying after FLY_AFTER steps out of contact instead of when stalled
 NAVIGATOR_SUFFIXES = (NAV_SUFFIX, FLY_SUFFIX)  # one of them, last
 LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before +nav or +fly
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)

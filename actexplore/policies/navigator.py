@@ -56,6 +56,7 @@ RIM_DEPTH = 0.010  # m a rim line's press goes on past the rim's surface
 TRIED_RADIUS = 0.015  # m: lines entering the box this close to a tried line's entry are not tried again
 PLANS_PER_FLIGHT = 8  # nearest untried lines a flight tries to find a path to
 ESCAPE = 0.012  # m: a path's first stretch, where the sensor leaves the surface, is not checked
+NAV_SUFFIX, FLY_SUFFIX = "+nav", "+fly"  # the name suffixes of a navigator that flies when stalled / after steps out of contact
 TRANSLATIONS, ROTATIONS = range(0, 6), range(6, 12)
 # after a refused press: tilt the gel 15 degrees each way about its y and z axes, pressing twice at each
 FEEL = (8, 0, 0, 9, 9, 0, 0, 8, 10, 0, 0, 11, 11, 0, 0)
@@ -86,7 +87,7 @@ class ProbeNavigator(Policy):
     def __init__(self, explorer: Policy, stall_steps: int = 40, stall_points: int = 15, max_flight: int = 150,
                  lost_steps: int | None = None):
         self.explorer = explorer
-        self.name = f"{explorer.name}{'+nav' if lost_steps is None else '+fly'}"
+        self.name = explorer.name + (NAV_SUFFIX if lost_steps is None else FLY_SUFFIX)
         self.stall_steps, self.stall_points, self.max_flight = stall_steps, stall_points, max_flight
         self.lost_steps = lost_steps
         self.reset()
@@ -335,4 +336,4 @@ class ProbeNavigator(Policy):
         return [action] + [a for a in order if a != action]
 
 
-__all__ = ["ProbeNavigator"]
+__all__ = ["FLY_SUFFIX", "NAV_SUFFIX", "ProbeNavigator"]
