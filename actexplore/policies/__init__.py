@@ -28,6 +28,7 @@ VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/lea
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
 FLY_AFTER = 15  # steps in a row out of contact before a `+fly` flight, set before its runs (docs/learning.md, thirtieth session)
+NAVIGATOR_LOST_STEPS = {NAV_SUFFIX: None, FLY_SUFFIX: FLY_AFTER}  # ProbeNavigator's `lost_steps` for each navigator suffix
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -129,10 +130,9 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     problem = suffix_problem(spec, learned, config=model_config(path) if path is not None else None)
     if problem:
         raise PolicyError(problem)
-    if spec.endswith(NAV_SUFFIX):
-        return ProbeNavigator(load_policy(spec.removesuffix(NAV_SUFFIX), seed))
-    if spec.endswith(FLY_SUFFIX):
-        return ProbeNavigator(load_policy(spec.removesuffix(FLY_SUFFIX), seed), lost_steps=FLY_AFTER)
+    for suffix, lost_steps in NAVIGATOR_LOST_STEPS.items():
+        if spec.endswith(suffix):
+            return ProbeNavigator(load_policy(spec.removesuffix(suffix), seed), lost_steps=lost_steps)
     if not learned:
         return POLICY_FACTORIES[base](seed)
     if path is None:

@@ -291,6 +291,11 @@ class ProbeNavigator(Policy):
             return self.lost >= self.lost_steps
         return len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
 
+    def _restart_counts(self) -> None:
+        """Count the stall window and the steps out of contact afresh (at each take-off and after each flight)."""
+        self.recent.clear()
+        self.lost = 0
+
     def _navigate(self, info: dict) -> int | None:
         """The navigator's move this step, or None to let the explorer act."""
         pose = np.asarray(info["pose"])
@@ -307,16 +312,14 @@ class ProbeNavigator(Policy):
             elif info.get("refused") or found_surface or self.flight_steps > self.max_flight:
                 self.plan = []
         elif self._flight_due():
-            self.recent.clear()
-            self.lost = 0
+            self._restart_counts()
             if not self._start_flight(pose, workspace):
                 return None
         if not self.plan:
             return None
         action = self._flight_action(pose, info, workspace)
         if action is None:
-            self.recent.clear()
-            self.lost = 0
+            self._restart_counts()
         return action
 
     def act(self, obs: np.ndarray, info: dict) -> int:
