@@ -6,7 +6,8 @@ superquadrics (90-450 cm^2), eight seeded random composites, a trunk with one or
 (370-600 cm^2, non-convex), and twelve `tilted-i`: the box and the five primitives, each in two
 seeded random orientations. `VALIDATION_SHAPES` are never trained on: they are where choices
 about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
-evaluation objects (unseen YCB). They are sized like YCB objects (150-600 cm^2); four of them are non-convex.
+evaluation objects (unseen YCB). They are sized like YCB objects (150-670 cm^2); four of the first nine are non-convex, and six `necked-i`
+join two bodies by a narrow neck.
 """
 
 from __future__ import annotations
@@ -110,6 +111,25 @@ def composite_mesh(index: int) -> trimesh.Trimesh:
     return trimesh.boolean.union(composite_parts(index), engine="manifold")
 
 
+def necked_parts(index: int) -> list[trimesh.Trimesh]:
+    """The parts of validation shape `necked-{index}` (meshes, m): a box or cylinder neck 1.6-3 cm thick and
+    4-8 cm long along z, and at each end a box, cylinder or capsule body 6-10 cm thick and 4-8 cm long, sunk
+    1 cm into the neck and shifted up to 1.5 cm sideways: a far part past a narrow waist."""
+    rng = np.random.default_rng(4000 + index)
+    neck, _, neck_half = _part(rng, str(rng.choice(["box", "cylinder"])), (0.008, 0.015), (0.04, 0.08))
+    parts = [neck]
+    for side in (-1, 1):
+        body, _, body_half = _part(rng, str(rng.choice(["box", "cylinder", "capsule"])), (0.03, 0.05), (0.04, 0.08))
+        body.apply_translation(np.append(rng.uniform(-0.015, 0.015, 2), side * (neck_half + body_half - 0.01)))
+        parts.append(body)
+    return parts
+
+
+def necked_mesh(index: int) -> trimesh.Trimesh:
+    """Validation shape `necked-{index}` as one body: the union of `necked_parts(index)` (m)."""
+    return trimesh.boolean.union(necked_parts(index), engine="manifold")
+
+
 _PRIMITIVES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "cylinder": lambda: trimesh.creation.cylinder(radius=0.035, height=0.10, sections=64),
     "capsule": lambda: trimesh.creation.capsule(height=0.06, radius=0.02, count=(32, 32)),
@@ -147,6 +167,8 @@ VALIDATION_SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "t-bar": lambda: _prism(["#######", "..#....", "..#....", "..#....", "..#...."], 0.02, 0.03),
     "c-frame": lambda: _prism(["####", "#...", "#...", "####"], 0.025, 0.025),
     "vase": _vase,
+    # two large bodies past a narrow neck (450-670 cm^2, 13-20 cm tall): the far part a slow explorer never reaches
+    **{f"necked-{i}": partial(necked_mesh, i) for i in range(6)},
 }
 ALL_SHAPES = {**SHAPES, **VALIDATION_SHAPES}
 
@@ -192,5 +214,6 @@ def resolve_objects(names: list[str]) -> list:
     return [shape(n) if n in SHAPES else n for n in names]
 
 
-__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "check_trainable", "composite_mesh", "load_shape_or_object", "placed_shape",
+__all__ = ["ALL_SHAPES", "SHAPES", "VALIDATION_SHAPES", "check_trainable", "composite_mesh", "load_shape_or_object", "necked_mesh",
+           "necked_parts", "placed_shape",
            "resolve_objects", "shape"]

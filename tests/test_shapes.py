@@ -7,8 +7,8 @@ import pytest
 
 from actexplore.env import ExplorationEnv
 from actexplore.objects import OBJECT_CENTRE
-from actexplore.shapes import (ALL_SHAPES, SHAPES, TILTED_BASES, VALIDATION_SHAPES, composite_parts, resolve_objects, shape,
-                               superquadric_parameters)
+from actexplore.shapes import (ALL_SHAPES, SHAPES, TILTED_BASES, VALIDATION_SHAPES, composite_parts, necked_mesh, necked_parts,
+                               resolve_objects, shape, superquadric_parameters)
 
 
 @pytest.mark.parametrize("name", sorted(ALL_SHAPES))
@@ -36,6 +36,17 @@ def test_composites_are_one_body_joining_their_parts():
         assert len(mesh.split(only_watertight=False)) == 1 and max(mesh.extents) <= 0.21
         # the union hides the parts' overlaps: less area than the parts', more volume than the trunk's
         assert mesh.area < sum(p.area for p in parts) and mesh.volume > parts[0].volume
+
+
+def test_necked_shapes_are_one_body_with_a_narrow_neck():
+    for i in range(6):
+        bodies, mesh = necked_parts(i)[1:], necked_mesh(i)  # both unplaced
+        assert len(mesh.split(only_watertight=False)) == 1 and max(mesh.extents) <= 0.21
+        # a horizontal cut through the middle of the neck's free stretch is far narrower than a cut through either body
+        free = (bodies[0].bounds[1, 2] + bodies[1].bounds[0, 2]) / 2
+        widths = [np.ptp(mesh.section((0, 0, 1), (0, 0, z)).vertices[:, :2], axis=0).max()
+                  for z in (free, bodies[0].bounds.mean(axis=0)[2], bodies[1].bounds.mean(axis=0)[2])]
+        assert widths[0] < 0.5 * min(widths[1:]), (i, widths)
 
 
 def test_tilted_shapes_are_their_primitive_turned():
