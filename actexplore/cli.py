@@ -90,7 +90,7 @@ class EpisodeBar:
 @app.command()
 def explore(
     object: str = typer.Option("sphere", "--object", help="catalog name (sphere, banana, ycb/drill), procedural shape (torus, vase) or a mesh file"),
-    policy: str = typer.Option(DEFAULT_POLICY, "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip, optionally +tilt, +pull, +climb, +look or +look2, +seek and +visits (learned) and/or +nav or +fly (default: the best bundled policy)"),
+    policy: str = typer.Option(DEFAULT_POLICY, "--policy", help="random | heuristic | bundled:<name> | path/to/model.zip, optionally +tilt, +pull, +climb, +look or +look2, +seek and +visits (learned) and/or +nav, +fly or +face (default: the best bundled policy)"),
     steps: int = typer.Option(2000, "--steps", min=1, help="steps after the first touch"),
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("runs/explore"), "--out", help="output directory"),

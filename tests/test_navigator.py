@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from actexplore.env import ExplorationEnv
-from actexplore.env.actions import FORWARD
+from actexplore.env.actions import FORWARD, TOUCH_RECOVERY
 from actexplore.policies import ProbeNavigator, load_policy, policy_state
 from actexplore.policies.base import Policy
 
@@ -30,6 +30,17 @@ class TouchAndLeave(Policy):
     def rank(self, obs, info):
         self.touched = self.touched or bool(info.get("touching"))
         first = 1 if self.touched else FORWARD  # 1: -x, back along the gel normal
+        return [first] + [a for a in range(13) if a != first]
+
+
+class PressOrRecover(Policy):
+    """An explorer that presses forward while it touches and otherwise returns to its last contact pose: it stalls
+    where it first touched, and where a flight leaves it."""
+
+    name = "press-or-recover"
+
+    def rank(self, obs, info):
+        first = FORWARD if info.get("touching") else TOUCH_RECOVERY
         return [first] + [a for a in range(13) if a != first]
 
 
@@ -91,11 +102,51 @@ def test_fly_starts_a_flight_after_steps_out_of_contact():
     assert ious["flying"] > 1.5 * ious["alone"]
 
 
+def test_face_flights_enter_the_object_box_through_unreached_faces_only():
+    """`to_faces`: an explorer stalled on the cube's +x face gets flights through the other faces of the box, never
+    through the +x face it has touched; they reach faces it had not reached and cover more, and a face with
+    FACE_FLIGHTS flights is given up."""
+    from actexplore.env.env import object_box
+    from actexplore.policies.navigator import FACE_FLIGHTS, FACE_GAP
+
+    def reached(navigator, box):  # (2, 3) bool: the faces of the box within FACE_GAP of an observed point
+        points = np.concatenate(navigator.observed)
+        return np.stack([points.min(axis=0) - box[0], box[1] - points.max(axis=0)]) < FACE_GAP
+
+    ious = {}
+    for name, policy in [("alone", PressOrRecover()), ("to faces", ProbeNavigator(PressOrRecover(), stall_steps=20, to_faces=True, face_window=100))]:
+        env = ExplorationEnv("cube", iou_stop=None, horizon=600)
+        obs, info = env.reset(seed=0)
+        policy.reset()
+        box = object_box(info["workspace"])
+        if name == "to faces":
+            policy.act(obs, info)
+            unreached = policy.unreached_faces(box)
+            assert unreached.sum() == 5 and not unreached[1, 0]  # only the touched +x face is reached
+            assert np.array_equal(unreached, ~reached(policy, box))
+        for _ in range(600):
+            obs, _, term, trunc, info = env.step(policy.act(obs, info))
+            if term or trunc:
+                break
+        ious[name] = info["iou"]
+        if name == "to faces":
+            entries = np.array(policy.tried)
+            assert not info["left_workspace"] and policy.flights >= 2
+            assert np.all(entries[:, 0] < box[1, 0] - 1e-6)  # none through the +x face
+            assert policy.face_flights.sum() >= policy.flights  # each through at least one unreached face
+            assert (reached(policy, box) & unreached).sum() >= 2  # faces the flights reached
+            policy.face_flights[:] = FACE_FLIGHTS
+            assert not policy.unreached_faces(box).any()
+    assert ious["to faces"] > 1.2 * ious["alone"]
+
+
 def test_nav_specs_wrap_any_policy():
     policy = load_policy("heuristic+nav", seed=0)
     assert isinstance(policy, ProbeNavigator) and policy.name == "heuristic+nav"
     flying = load_policy("heuristic+fly", seed=0)
     assert isinstance(flying, ProbeNavigator) and flying.name == "heuristic+fly" and flying.lost_steps == 15
+    to_faces = load_policy("heuristic+face", seed=0)
+    assert to_faces.name == "heuristic+face" and to_faces.to_faces and to_faces.lost_steps is None
     assert policy_state("bundled:amb-tts-bc+nav") == "tts"
     env = ExplorationEnv("sphere", iou_stop=None, horizon=20)
     obs, info = env.reset(seed=0)

@@ -149,8 +149,9 @@ def test_novelty_tilt_favours_sliding_moves_by_their_novelty():
     for twice in ("heuristic+nav+nav", "bundled:amb-tts-mem+tilt+tilt"):  # one navigator, one tilt
         with pytest.raises(PolicyError, match="at most once"):
             load_policy(twice)
-    with pytest.raises(PolicyError, match="one navigator"):
-        load_policy("heuristic+nav+fly")
+    for both in ("heuristic+nav+fly", "heuristic+fly+face"):
+        with pytest.raises(PolicyError, match="one navigator"):
+            load_policy(both)
     with pytest.raises(PolicyError, match="goes last"):
         load_policy("bundled:amb-tts-mem+fly+tilt")
 

@@ -4,7 +4,8 @@ with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penal
 the surface look-ahead to a depth or tts model (LearnedPolicy; `+look2` the same, two moves deep where one move finds
 nothing), `<model>+seek` the rim seek where the look-ahead finds nothing (a model with memory and a look-ahead), and
 `<policy>+nav` wraps any policy in the ProbeNavigator, which flies when stalled (`<policy>+fly`: after FLY_AFTER steps
-out of contact); all seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav` (or `+fly` last)."""
+out of contact; `<policy>+face`: when stalled while a face of the object's box is unreached, through that face); all
+seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav` (or `+fly` or `+face` last)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Callable
 
 from actexplore.policies.base import Policy, RandomPolicy
 from actexplore.policies.heuristic import HeuristicPolicy
-from actexplore.policies.navigator import FLY_SUFFIX, NAV_SUFFIX, ProbeNavigator
+from actexplore.policies.navigator import FACE_SUFFIX, FLY_SUFFIX, NAV_SUFFIX, ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bundled policy in docs/learning.md (twenty-seventh session)
@@ -22,13 +23,13 @@ DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bu
 VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
 SEEK_SUFFIX = "+seek"  # the rim seek when stalled
-NAVIGATOR_SUFFIXES = (NAV_SUFFIX, FLY_SUFFIX)  # one of them, last
-LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before +nav or +fly
+NAVIGATOR_SUFFIXES = (NAV_SUFFIX, FLY_SUFFIX, FACE_SUFFIX)  # one of them, last
+LEARNED_SUFFIXES = (TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX, LOOK_SUFFIX, LOOK2_SUFFIX, SEEK_SUFFIX, VISITS_SUFFIX)  # options of a learned model, before the navigator
 VISIT_PENALTY = 0.5  # c of `+visits`, chosen on the validation shapes (docs/learning.md)
 NOVELTY_TILT = 3.0  # k of `+tilt`, chosen on the validation shapes and the composites (docs/learning.md, twelfth session)
 FRONTIER_PULL = 2.0  # p of `+pull`, chosen on the composites and the validation shapes (docs/learning.md, thirteenth session)
 FLY_AFTER = 15  # steps in a row out of contact before a `+fly` flight, set before its runs (docs/learning.md, thirtieth session)
-NAVIGATOR_LOST_STEPS = {NAV_SUFFIX: None, FLY_SUFFIX: FLY_AFTER}  # ProbeNavigator's `lost_steps` for each navigator suffix
+NAVIGATORS = {NAV_SUFFIX: {}, FLY_SUFFIX: {"lost_steps": FLY_AFTER}, FACE_SUFFIX: {"to_faces": True}}  # ProbeNavigator's options per suffix
 POLICY_FACTORIES: dict[str, Callable[[int | None], Policy]] = {"random": RandomPolicy, "heuristic": HeuristicPolicy}
 
 
@@ -103,7 +104,7 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
         return f"each suffix goes at most once: not {spec!r}"
     navigators = [part for part in parts if part in NAVIGATOR_SUFFIXES]
     if len(navigators) > 1:
-        return f"one navigator, {NAV_SUFFIX} or {FLY_SUFFIX}: not {spec!r}"
+        return f"one navigator, {', '.join(NAVIGATOR_SUFFIXES)}: not {spec!r}"
     if navigators and parts[-1] != navigators[0]:
         return f"{navigators[0]} goes last, after {', '.join(LEARNED_SUFFIXES[:-1])} and {LEARNED_SUFFIXES[-1]}: not {spec!r}"
     options = suffixes.removesuffix(navigators[0]) if navigators else suffixes
@@ -123,21 +124,21 @@ def suffix_problem(spec: str, learned: bool, config: dict | None = None) -> str 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from `random`, `heuristic`, `bundled:<name>` or a model.zip path, seeded where it draws random numbers;
-    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+seek`, `+visits` and `+nav` or `+fly` suffixes as in the module doc."""
+    `+tilt`, `+pull`, `+climb`, `+look` or `+look2`, `+seek`, `+visits` and `+nav`, `+fly` or `+face` suffixes as in the module doc."""
     base, suffixes = split_suffixes(spec)
     learned = base not in POLICY_FACTORIES
     path = _model_path(base) if learned else None
     problem = suffix_problem(spec, learned, config=model_config(path) if path is not None else None)
     if problem:
         raise PolicyError(problem)
-    for suffix, lost_steps in NAVIGATOR_LOST_STEPS.items():
+    for suffix, options in NAVIGATORS.items():
         if spec.endswith(suffix):
-            return ProbeNavigator(load_policy(spec.removesuffix(suffix), seed), lost_steps=lost_steps)
+            return ProbeNavigator(load_policy(spec.removesuffix(suffix), seed), **options)
     if not learned:
         return POLICY_FACTORIES[base](seed)
     if path is None:
         known = ", ".join(list(POLICY_FACTORIES) + [m["spec"] for m in list_models()])
-        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +seek, +visits, +nav or +fly)")
+        raise PolicyError(f"unknown policy {spec!r}; policies are {known}, or a path to a model.zip (suffixes: +tilt, +pull, +climb, +look or +look2, +seek, +visits, +nav, +fly or +face)")
     from actexplore.policies.learned import LearnedPolicy
 
     parts = _parts(suffixes)

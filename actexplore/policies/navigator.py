@@ -22,7 +22,11 @@ arrived over the last `stall_steps` steps, the navigator takes over for one flig
    retried with the gel tilted 15 degrees each way about its y and z axes.
 
 With `lost_steps` (the `+fly` suffix) a flight starts instead once the gel has been out of contact for that
-many steps in a row. Any other refused move or a flight over `max_flight` steps ends the flight where the
+many steps in a row. With `to_faces` (the `+face` suffix) a stalled explorer gets a flight only while its last
+`face_window` steps added under FACE_GROWTH of the points observed so far and a face of the object's box lies
+FACE_GAP or more beyond every observed point (an object touches every face of its own box, so there is surface
+left there), and only along box lines that enter through such a face; a face is given up after FACE_FLIGHTS
+flights through it. Any other refused move or a flight over `max_flight` steps ends the flight where the
 sensor is, and the explorer goes on from there. Touching new surface on the way hands back at once. The
 object's box is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
 shrunk back; the navigator uses nothing else of the object, only the pose, contact and observed points.
@@ -56,7 +60,11 @@ RIM_DEPTH = 0.010  # m a rim line's press goes on past the rim's surface
 TRIED_RADIUS = 0.015  # m: lines entering the box this close to a tried line's entry are not tried again
 PLANS_PER_FLIGHT = 8  # nearest untried lines a flight tries to find a path to
 ESCAPE = 0.012  # m: a path's first stretch, where the sensor leaves the surface, is not checked
-NAV_SUFFIX, FLY_SUFFIX = "+nav", "+fly"  # the name suffixes of a navigator that flies when stalled / after steps out of contact
+FACE_GAP = 0.010  # m: a face of the object's box this far beyond every observed point is unreached (`to_faces`)
+FACE_FLIGHTS = 3  # flights through one unreached face before it is given up
+FACE_WINDOW, FACE_GROWTH = 500, 0.05  # `to_faces` flies while the last FACE_WINDOW steps added under this share of the points
+# the name suffixes of a navigator that flies when stalled / after steps out of contact / to unreached faces when stalled
+NAV_SUFFIX, FLY_SUFFIX, FACE_SUFFIX = "+nav", "+fly", "+face"
 TRANSLATIONS, ROTATIONS = range(0, 6), range(6, 12)
 # after a refused press: tilt the gel 15 degrees each way about its y and z axes, pressing twice at each
 FEEL = (8, 0, 0, 9, 9, 0, 0, 8, 10, 0, 0, 11, 11, 0, 0)
@@ -82,14 +90,17 @@ def _box_crossing(origins: np.ndarray, direction: np.ndarray, box: np.ndarray) -
 
 class ProbeNavigator(Policy):
     """`explorer` acts until it stalls (or, with `lost_steps`, until it has been out of contact that many steps
-    in a row); then one flight along the nearest untried probe line (module doc)."""
+    in a row; with `to_faces`, until it stalls, finding little over `face_window` steps, while a face of the
+    object's box is unreached); then one flight along the nearest untried probe line (module doc)."""
 
     def __init__(self, explorer: Policy, stall_steps: int = 40, stall_points: int = 15, max_flight: int = 150,
-                 lost_steps: int | None = None):
+                 lost_steps: int | None = None, to_faces: bool = False, face_window: int = FACE_WINDOW):
+        if lost_steps is not None and to_faces:
+            raise ValueError("a navigator flies after steps out of contact or to unreached faces, not both")
         self.explorer = explorer
-        self.name = explorer.name + (NAV_SUFFIX if lost_steps is None else FLY_SUFFIX)
+        self.name = explorer.name + (FLY_SUFFIX if lost_steps is not None else FACE_SUFFIX if to_faces else NAV_SUFFIX)
         self.stall_steps, self.stall_points, self.max_flight = stall_steps, stall_points, max_flight
-        self.lost_steps = lost_steps
+        self.lost_steps, self.to_faces, self.face_window = lost_steps, to_faces, face_window
         self.reset()
 
     def reset(self) -> None:
@@ -100,18 +111,23 @@ class ProbeNavigator(Policy):
         self.outward: list[np.ndarray] = []  # (3,) per batch: the surface's outward normal there (-gel normal)
         self.map = VoxelMap()
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
+        self.window = deque(maxlen=self.face_window)  # new points per step, not restarted by flights (`to_faces`)
+        self.total = 0  # points observed
         self.tried: list[np.ndarray] = []
         # remaining flight phases: ("lift",), ("travel", [gel points]), ("turn", d), ("press", steps), ("feel", [actions])
         self.plan: list = []
         self.flight_steps = 0
         self.flights = 0
         self.lost = 0  # steps in a row out of contact
+        self.face_flights = np.zeros((2, 3), dtype=int)  # flights through each face of the object's box: (low / high side, axis)
 
     def _ingest(self, info: dict) -> None:
         self.step, self.turn_step = step_sizes(info)
         points = info.get("new_points")
         count = 0 if points is None else len(points)
         self.recent.append(count)
+        self.window.append(count)
+        self.total += count
         self.lost = 0 if info.get("touching") else self.lost + 1
         if count:
             self.observed.append(np.asarray(points, dtype=float))
@@ -161,16 +177,37 @@ class ProbeNavigator(Policy):
         entries = rims + RIM_OFFSET * along
         return entries, -normals, np.full(len(rims), RIM_DEPTH), entries + RIM_STANDOFF * normals
 
+    def unreached_faces(self, box: np.ndarray) -> np.ndarray:
+        """(2, 3) bool, (low / high side, axis): the faces of the object's (2, 3) box that lie FACE_GAP or more
+        beyond every observed point and have had fewer than FACE_FLIGHTS flights through them."""
+        if not self.observed:
+            return np.zeros((2, 3), dtype=bool)
+        points = np.concatenate(self.observed)
+        gaps = np.stack([points.min(axis=0) - box[0], box[1] - points.max(axis=0)])
+        return (gaps >= FACE_GAP) & (self.face_flights < FACE_FLIGHTS)
+
+    def _lines(self, box: np.ndarray, observed: cKDTree) -> tuple[np.ndarray, ...]:
+        """The flight's candidate lines, as `probe_lines` gives them, plus (L, 2, 3) the unreached faces each enters
+        through: with `to_faces` the box lines through an unreached face, else the rim lines and all box lines."""
+        entries, directions, lengths, starts = self.probe_lines(box, observed)
+        faces = np.stack([np.isclose(entries, box[0], rtol=0, atol=1e-6), np.isclose(entries, box[1], rtol=0, atol=1e-6)], axis=1)
+        faces &= self.unreached_faces(box)
+        if self.to_faces:
+            through = faces.any(axis=(1, 2))
+            return entries[through], directions[through], lengths[through], starts[through], faces[through]
+        outward = np.repeat(np.array(self.outward), [len(b) for b in self.observed], axis=0)
+        rims = self.rim_lines(observed, outward)
+        return (*(np.concatenate(pair) for pair in zip(rims, (entries, directions, lengths, starts))),
+                np.concatenate([np.zeros((len(rims[0]), 2, 3), dtype=bool), faces]))
+
     def _start_flight(self, pose: np.ndarray, workspace: np.ndarray) -> bool:
         """Plan a flight along the nearest untried probe line; False if there is none."""
         if not self.observed:
             return False
         observed = cKDTree(np.concatenate(self.observed))
-        outward = np.repeat(np.array(self.outward), [len(b) for b in self.observed], axis=0)
         box = object_box(workspace)
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
-        lines = zip(self.rim_lines(observed, outward), self.probe_lines(box, observed))
-        entries, directions, lengths, starts = (np.concatenate(pair) for pair in lines)
+        entries, directions, lengths, starts, faces = self._lines(box, observed)
         untried = np.ones(len(entries), dtype=bool)
         if self.tried:
             untried = cKDTree(np.array(self.tried)).query(entries, distance_upper_bound=TRIED_RADIUS)[0] > TRIED_RADIUS
@@ -181,6 +218,7 @@ class ProbeNavigator(Policy):
             if path is None:
                 continue
             self.tried.append(entries[i])
+            self.face_flights += faces[i]
             press = int((np.linalg.norm(entries[i] - starts[i]) + lengths[i]) / self.step) + 1
             self.plan = [("lift",), ("travel", path), ("turn", directions[i]), ("travel", [starts[i]]), ("press", press)]
             self.flight_steps = 0
@@ -285,11 +323,17 @@ class ProbeNavigator(Policy):
 
     # -- policy ----------------------------------------------------------------------------
 
-    def _flight_due(self) -> bool:
-        """Out of contact `lost_steps` steps in a row; without `lost_steps`, fewer than `stall_points` new points in `stall_steps` steps."""
+    def _flight_due(self, workspace: np.ndarray) -> bool:
+        """Out of contact `lost_steps` steps in a row; without `lost_steps`, fewer than `stall_points` new points in
+        `stall_steps` steps (with `to_faces`, also under FACE_GROWTH of the points in `face_window` steps, while a
+        face of the object's box is unreached)."""
         if self.lost_steps is not None:
             return self.lost >= self.lost_steps
-        return len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
+        stalled = len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
+        if not self.to_faces:
+            return stalled
+        slow = len(self.window) == self.face_window and sum(self.window) < FACE_GROWTH * self.total
+        return stalled and slow and bool(self.unreached_faces(object_box(workspace)).any())
 
     def _restart_counts(self) -> None:
         """Count the stall window and the steps out of contact afresh (at each take-off and after each flight)."""
@@ -311,7 +355,7 @@ class ProbeNavigator(Policy):
                 self.plan = [("feel", queue)]
             elif info.get("refused") or found_surface or self.flight_steps > self.max_flight:
                 self.plan = []
-        elif self._flight_due():
+        elif self._flight_due(workspace):
             self._restart_counts()
             if not self._start_flight(pose, workspace):
                 return None
@@ -339,4 +383,4 @@ class ProbeNavigator(Policy):
         return [action] + [a for a in order if a != action]
 
 
-__all__ = ["FLY_SUFFIX", "NAV_SUFFIX", "ProbeNavigator"]
+__all__ = ["FACE_SUFFIX", "FLY_SUFFIX", "NAV_SUFFIX", "ProbeNavigator"]
