@@ -4,8 +4,8 @@ with memory, `<model>+climb` the wall climb and `<model>+visits` the visit penal
 the surface look-ahead to a depth or tts model (LearnedPolicy; `+look2` the same, two moves deep where one move finds
 nothing), `<model>+seek` the rim seek where the look-ahead finds nothing (a model with memory and a look-ahead), and
 `<policy>+nav` wraps any policy in the ProbeNavigator, which flies when stalled (`<policy>+fly`: after FLY_AFTER steps
-out of contact; `<policy>+face`: when stalled while a face of the object's box is unreached, through that face); all
-seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav` (or `+fly` or `+face` last)."""
+out of contact; `<policy>+face`: when stalled after a slow spell, while a face of the object's box is unreached,
+through that face); all seven: `bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav` (or `+fly` or `+face` last)."""
 
 from __future__ import annotations
 
