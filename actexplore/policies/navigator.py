@@ -112,7 +112,6 @@ class ProbeNavigator(Policy):
         self.map = VoxelMap()
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.window = deque(maxlen=self.face_window)  # new points per step, not restarted by flights (`to_faces`)
-        self.total = 0  # points observed
         self.tried: list[np.ndarray] = []
         # remaining flight phases: ("lift",), ("travel", [gel points]), ("turn", d), ("press", steps), ("feel", [actions])
         self.plan: list = []
@@ -127,7 +126,6 @@ class ProbeNavigator(Policy):
         count = 0 if points is None else len(points)
         self.recent.append(count)
         self.window.append(count)
-        self.total += count
         self.lost = 0 if info.get("touching") else self.lost + 1
         if count:
             self.observed.append(np.asarray(points, dtype=float))
@@ -188,17 +186,17 @@ class ProbeNavigator(Policy):
 
     def _lines(self, box: np.ndarray, observed: cKDTree) -> tuple[np.ndarray, ...]:
         """The flight's candidate lines, as `probe_lines` gives them, plus (L, 2, 3) the unreached faces each enters
-        through: with `to_faces` the box lines through an unreached face, else the rim lines and all box lines."""
+        through: with `to_faces` the box lines through an unreached face, else the rim lines and all box lines (and
+        no faces)."""
         entries, directions, lengths, starts = self.probe_lines(box, observed)
-        faces = np.stack([np.isclose(entries, box[0], rtol=0, atol=1e-6), np.isclose(entries, box[1], rtol=0, atol=1e-6)], axis=1)
-        faces &= self.unreached_faces(box)
         if self.to_faces:
+            faces = np.stack([np.isclose(entries, box[0], rtol=0, atol=1e-6), np.isclose(entries, box[1], rtol=0, atol=1e-6)], axis=1)
+            faces &= self.unreached_faces(box)
             through = faces.any(axis=(1, 2))
             return entries[through], directions[through], lengths[through], starts[through], faces[through]
         outward = np.repeat(np.array(self.outward), [len(b) for b in self.observed], axis=0)
-        rims = self.rim_lines(observed, outward)
-        return (*(np.concatenate(pair) for pair in zip(rims, (entries, directions, lengths, starts))),
-                np.concatenate([np.zeros((len(rims[0]), 2, 3), dtype=bool), faces]))
+        lines = [np.concatenate(pair) for pair in zip(self.rim_lines(observed, outward), (entries, directions, lengths, starts))]
+        return (*lines, np.zeros((len(lines[0]), 2, 3), dtype=bool))
 
     def _start_flight(self, pose: np.ndarray, workspace: np.ndarray) -> bool:
         """Plan a flight along the nearest untried probe line; False if there is none."""
@@ -330,10 +328,10 @@ class ProbeNavigator(Policy):
         if self.lost_steps is not None:
             return self.lost >= self.lost_steps
         stalled = len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
-        if not self.to_faces:
+        if not (stalled and self.to_faces):
             return stalled
-        slow = len(self.window) == self.face_window and sum(self.window) < FACE_GROWTH * self.total
-        return stalled and slow and bool(self.unreached_faces(object_box(workspace)).any())
+        slow = len(self.window) == self.face_window and sum(self.window) < FACE_GROWTH * sum(map(len, self.observed))
+        return slow and bool(self.unreached_faces(object_box(workspace)).any())
 
     def _restart_counts(self) -> None:
         """Count the stall window and the steps out of contact afresh (at each take-off and after each flight)."""
