@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from actexplore.env import ExplorationEnv
-from actexplore.env.actions import FORWARD, TOUCH_RECOVERY
+from actexplore.env.actions import FORWARD, TOUCH_RECOVERY, apply_action
 from actexplore.policies import ProbeNavigator, load_policy, policy_state
 from actexplore.policies.base import Policy
 
@@ -30,6 +30,19 @@ class TouchAndLeave(Policy):
     def rank(self, obs, info):
         self.touched = self.touched or bool(info.get("touching"))
         first = 1 if self.touched else FORWARD  # 1: -x, back along the gel normal
+        return [first] + [a for a in range(13) if a != first]
+
+
+class BackToTheEdge(Policy):
+    """An explorer that backs away from its first touch to the edge of the workspace and then only turns about
+    the gel normal there: one more step back would leave the workspace."""
+
+    name = "back-to-the-edge"
+
+    def rank(self, obs, info):
+        low, high = np.asarray(info["workspace"])
+        back = apply_action(np.asarray(info["pose"]), 1, info["translation_step"], info["rotation_step"])[:3, 3]
+        first = 1 if np.all(back >= low) and np.all(back <= high) else 6  # 1: -x, back along the gel normal; 6: +rx
         return [first] + [a for a in range(13) if a != first]
 
 
@@ -100,6 +113,23 @@ def test_fly_starts_a_flight_after_steps_out_of_contact():
         if name == "flying":
             assert not info["left_workspace"] and policy.flights >= 2 and touches_after_flights >= 2
     assert ious["flying"] > 1.5 * ious["alone"]
+
+
+def test_a_flight_from_the_edge_of_the_workspace_stays_in_it():
+    """A stall at the workspace's edge, out of contact: the flight skips its lift, which would leave the
+    workspace and end the episode, and presses onto the object again."""
+    policy = ProbeNavigator(BackToTheEdge(), stall_steps=20)
+    env = ExplorationEnv("cube", iou_stop=None, horizon=300)
+    obs, info = env.reset(seed=0)
+    policy.reset()
+    touches_after_flights = 0
+    for _ in range(300):
+        obs, _, term, trunc, info = env.step(policy.act(obs, info))
+        touches_after_flights += bool(policy.flights and info["touching"])
+        if term or trunc:
+            break
+    assert not info["left_workspace"] and env.steps == 300
+    assert policy.flights >= 1 and touches_after_flights >= 1
 
 
 def test_face_flights_enter_the_object_box_through_unreached_faces_only():

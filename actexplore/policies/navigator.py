@@ -27,7 +27,8 @@ many steps in a row. With `to_faces` (the `+face` suffix) a stalled explorer get
 FACE_GAP or more beyond every observed point (an object touches every face of its own box, so there is surface
 left there), and only along box lines that enter through such a face; a face is given up after FACE_FLIGHTS
 flights through it. Any other refused move or a flight over `max_flight` steps ends the flight where the
-sensor is, and the explorer goes on from there. Touching new surface on the way hands back at once. The
+sensor is, and the explorer goes on from there. Touching new surface on the way hands back at once. A lift or
+press whose next move would take the sensor out of the workspace, which ends an episode, is skipped. The
 object's box is the workspace (`info["workspace"]`, METHOD.md: the object's box grown by twice the sensor size)
 shrunk back; the navigator uses nothing else of the object, only the pose, contact and observed points.
 """
@@ -296,6 +297,11 @@ class ProbeNavigator(Policy):
         self.plan = []
         return None
 
+    def _leaves(self, pose: np.ndarray, action: int, workspace: np.ndarray) -> bool:
+        """`action` would take the sensor origin out of the (2, 3) workspace, m."""
+        moved = apply_action(pose, action, self.step, self.turn_step)[:3, 3]
+        return bool(np.any(moved < workspace[0]) or np.any(moved > workspace[1]))
+
     def _towards(self, pose: np.ndarray, target: np.ndarray, workspace: np.ndarray) -> int | None:
         """The translation that brings the gel centre nearest to `target`, None when within half a step."""
         gel = pose[:3, :3] @ GEL_CENTRE + pose[:3, 3]
@@ -360,6 +366,9 @@ class ProbeNavigator(Policy):
         if not self.plan:
             return None
         action = self._flight_action(pose, info, workspace)
+        while action is not None and self._leaves(pose, action, workspace):
+            self.plan.pop(0)  # a lift or press that would end the episode (METHOD.md): the flight goes on without it
+            action = self._flight_action(pose, info, workspace)
         if action is None:
             self._restart_counts()
         return action
