@@ -25,7 +25,7 @@ test: setup
 
 bench: setup
 	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore bench
-	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore bench --policy bundled:amb-tts-mem+tilt+pull+climb+look2+seek
+	ACTEXPLORE_OBJECTS=$(OBJECTS) .venv/bin/actexplore bench --policy bundled:amb-tts-mem+tilt+pull+climb+look2+seek+face
 
 clean:
 	rm -rf .venv runs results

@@ -29,7 +29,7 @@ def library_models() -> list[dict]:
 
 
 def with_suffixes(rows: list[dict], spec: str) -> dict | None:
-    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav`/`+fly` suffixes (actexplore.policies);
+    """The row of `spec` = a listed policy plus `+tilt`/`+pull`/`+climb`/`+look`/`+look2`/`+seek`/`+visits`/`+nav`/`+fly`/`+face` suffixes (actexplore.policies);
     None when its base is not listed; PolicyError naming the problem when the suffixes do not apply to it."""
     from actexplore import policies
 

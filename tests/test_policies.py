@@ -25,7 +25,8 @@ def test_bundled_models_ship_with_cards_and_are_small():
         assert Path(m["path"]).stat().st_size < 20e6
 
 
-@pytest.mark.parametrize("spec", ["random", "heuristic", *BUNDLED, "heuristic+nav", f"{DEFAULT_POLICY}+visits+nav"])
+@pytest.mark.parametrize("spec", ["random", "heuristic", *BUNDLED, "heuristic+nav", DEFAULT_POLICY,
+                                  "bundled:amb-tts-mem+tilt+pull+climb+look2+seek+visits+nav"])
 def test_rank_returns_all_13_actions(spec):
     policy = load_policy(spec, seed=0)
     env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
@@ -273,14 +274,14 @@ def test_rim_seek_slides_to_the_nearest_rim_once_stalled_and_gives_up_a_rim_it_r
 
 def test_learned_policy_never_moves_out_of_the_workspace():
     """Moves that would leave the workspace rank last and are never taken (METHOD.md's robot rule)."""
-    policy = load_policy(DEFAULT_POLICY, seed=0)
+    policy = load_policy(DEFAULT_POLICY, seed=0)  # the learned model in the probe navigator, which does not fly in 30 steps
     env = ExplorationEnv("sphere", iou_stop=None, horizon=30)
     obs, info = env.reset(seed=0)
     origin = info["pose"][:3, 3]
     tight = dict(info, workspace=np.stack([origin - 0.001, origin + 0.001]))  # every translation leaves it
     assert set(policy.rank(obs, tight)[-6:]) == set(range(6))
     assert all(policy.act(obs, tight) >= 6 for _ in range(30))
-    free = LearnedPolicy(policy.path, seed=0, feasible_only=False)
+    free = LearnedPolicy(policy.explorer.path, seed=0, feasible_only=False)
     assert set(free.rank(obs, tight)[-6:]) != set(range(6))  # the model alone prefers some translations
     env.close()
 

@@ -18,7 +18,7 @@ from actexplore.policies.heuristic import HeuristicPolicy
 from actexplore.policies.navigator import FACE_SUFFIX, FLY_SUFFIX, NAV_SUFFIX, ProbeNavigator
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
-DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek"  # the best bundled policy in docs/learning.md (twenty-seventh session)
+DEFAULT_POLICY = "bundled:amb-tts-mem+tilt+pull+climb+look2+seek+face"  # the best bundled policy in docs/learning.md (thirty-third and thirty-fourth sessions)
 
 VISITS_SUFFIX, TILT_SUFFIX, PULL_SUFFIX, CLIMB_SUFFIX = "+visits", "+tilt", "+pull", "+climb"
 LOOK_SUFFIX, LOOK2_SUFFIX = "+look", "+look2"  # the surface look-ahead, one move deep or two
