@@ -109,6 +109,8 @@ class ProbeNavigator(Policy):
         # the moves' T_s (m) and R_s (rad): the paper's until an info gives the env's own
         self.step, self.turn_step = step_sizes({})
         self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
+        self.n_observed = 0  # points in those batches
+        self.bounds = np.array([[np.inf] * 3, [-np.inf] * 3])  # (2, 3) their lowest and highest coordinates, m
         self.outward: list[np.ndarray] = []  # (3,) per batch: the surface's outward normal there (-gel normal)
         self.map = VoxelMap()
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
@@ -129,7 +131,10 @@ class ProbeNavigator(Policy):
         self.window.append(count)
         self.lost = 0 if info.get("touching") else self.lost + 1
         if count:
-            self.observed.append(np.asarray(points, dtype=float))
+            batch = np.asarray(points, dtype=float)
+            self.observed.append(batch)
+            self.n_observed += count
+            self.bounds = np.stack([np.minimum(self.bounds[0], batch.min(axis=0)), np.maximum(self.bounds[1], batch.max(axis=0))])
             self.outward.append(-np.asarray(info["pose"])[:3, 0])
             self.map.add(points)
 
@@ -181,8 +186,7 @@ class ProbeNavigator(Policy):
         beyond every observed point and have had fewer than FACE_FLIGHTS flights through them."""
         if not self.observed:
             return np.zeros((2, 3), dtype=bool)
-        points = np.concatenate(self.observed)
-        gaps = np.stack([points.min(axis=0) - box[0], box[1] - points.max(axis=0)])
+        gaps = np.stack([self.bounds[0] - box[0], box[1] - self.bounds[1]])
         return (gaps >= FACE_GAP) & (self.face_flights < FACE_FLIGHTS)
 
     def _lines(self, box: np.ndarray, observed: cKDTree) -> tuple[np.ndarray, ...]:
@@ -336,7 +340,7 @@ class ProbeNavigator(Policy):
         stalled = len(self.recent) == self.stall_steps and sum(self.recent) < self.stall_points
         if not (stalled and self.to_faces):
             return stalled
-        slow = len(self.window) == self.face_window and sum(self.window) < FACE_GROWTH * sum(map(len, self.observed))
+        slow = len(self.window) == self.face_window and sum(self.window) < FACE_GROWTH * self.n_observed
         return slow and bool(self.unreached_faces(object_box(workspace)).any())
 
     def _restart_counts(self) -> None:
