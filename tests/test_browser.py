@@ -82,9 +82,7 @@ def test_launch_watch_and_download(server, page, tmp_path):
     frame = page.frame_locator(".pane iframe.viewer").first
     frame.locator("canvas").first.wait_for(timeout=60_000)
     page.wait_for_timeout(3000)
-    from PIL import Image
-
-    shot = np.asarray(Image.open(io.BytesIO(pane.locator("iframe.viewer").screenshot())).convert("RGB")).astype(int)
+    shot = _element_shot(page, pane.locator("iframe.viewer"))
     colours = len(np.unique(shot.reshape(-1, 3), axis=0))
     assert shot.std() > 5 and colours > 50, (shot.std(), colours)
 
@@ -143,16 +141,25 @@ def test_training_form_starts_from_a_models_recipe(server, page):
         time.sleep(0.5)
 
 
-def _viewer_shot(page, srv, session: str) -> np.ndarray:
-    """(H, W, 3) screenshot of the viser client asking for `session` by its websocket path."""
+def _element_shot(page, element) -> np.ndarray:
+    """(H, W, 3) screenshot of the page where `element` lies. A page screenshot clipped to the element's box, since
+    an element's own screenshot first waits for it to hold still over two animation frames, which a WebGL canvas
+    rendered in software on a loaded machine may not give within the timeout."""
     from PIL import Image
 
+    element.evaluate("e => e.scrollIntoView()")
+    png = page.screenshot(clip=element.bounding_box(), timeout=60_000)
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def _viewer_shot(page, srv, session: str) -> np.ndarray:
+    """(H, W, 3) screenshot of the viser client asking for `session` by its websocket path."""
     ws = f"ws://127.0.0.1:{srv.viewer_port}/s/{session}"
     page.goto(f"http://127.0.0.1:{srv.viewer_port}/?websocket={ws}&hideViserLogo")
     canvas = page.locator("canvas").first
     canvas.wait_for(timeout=60_000)
     page.wait_for_timeout(3000)
-    return np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB")).astype(int)
+    return _element_shot(page, canvas)
 
 
 def test_viewer_rebuilds_a_finished_session_after_a_restart(tmp_path, page):
