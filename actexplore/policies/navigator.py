@@ -111,7 +111,7 @@ class ProbeNavigator(Policy):
         self.observed: list[np.ndarray] = []  # (M, 3) batches of observed points, m
         self.n_observed = 0  # points in those batches
         self.bounds = np.array([[np.inf] * 3, [-np.inf] * 3])  # (2, 3) their lowest and highest coordinates, m
-        self.outward: list[np.ndarray] = []  # (3,) per batch: the surface's outward normal there (-gel normal)
+        self.outward: list[np.ndarray] = []  # (3,) per batch: the surface's outward normal there (-gel normal); not with `to_faces`
         self.map = VoxelMap()
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.window = deque(maxlen=self.face_window)  # new points per step, not restarted by flights (`to_faces`)
@@ -135,8 +135,9 @@ class ProbeNavigator(Policy):
             self.observed.append(batch)
             self.n_observed += count
             self.bounds = np.stack([np.minimum(self.bounds[0], batch.min(axis=0)), np.maximum(self.bounds[1], batch.max(axis=0))])
-            self.outward.append(-np.asarray(info["pose"])[:3, 0])
-            self.map.add(points)
+            if not self.to_faces:  # the rim lines' inputs; `+face` flies along box lines only
+                self.outward.append(-np.asarray(info["pose"])[:3, 0])
+                self.map.add(points)
 
     # -- flight planning -------------------------------------------------------------------
 
