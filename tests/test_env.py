@@ -12,6 +12,7 @@ import actexplore  # noqa: F401  registers ActExplore-v0
 from actexplore.env import ExplorationEnv
 from actexplore.env.actions import TOUCH_RECOVERY
 from actexplore.env.config import make_config
+from actexplore.env.env import in_workspace
 from actexplore.env.reward import PoseActionCounts, RewardModel
 from actexplore.env.state import StateEncoder, tta_weights
 from actexplore.pose import axis_rotation, make_pose, pose_vector
@@ -275,3 +276,11 @@ def test_training_over_several_objects_draws_each():
     env = ExplorationEnv(["sphere", "cube"])
     seen = {env.reset(seed=s)[1]["object"] for s in range(8)}
     assert seen == {"sphere", "cube"}
+
+
+def test_in_workspace_counts_the_bounds_as_inside_and_shrinks_by_the_margin():
+    workspace = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.3]])
+    assert in_workspace(np.array([0.1, 0.0, 0.3]), workspace)
+    assert not in_workspace(np.array([0.1, 0.0, 0.3]), workspace, margin=0.002)
+    assert in_workspace(np.array([0.05, 0.1, 0.15]), workspace, margin=0.002)
+    assert not in_workspace(np.array([0.05, 0.2001, 0.15]), workspace)

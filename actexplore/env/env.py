@@ -34,6 +34,11 @@ def workspace_bounds(object_bounds: np.ndarray) -> np.ndarray:
     return object_bounds + WORKSPACE_MARGIN
 
 
+def in_workspace(position: np.ndarray, workspace: np.ndarray, margin: float = 0.0) -> bool:
+    """The (3,) `position` lies in the (2, 3) `workspace` shrunk by `margin` on every side (all in m)."""
+    return bool(np.all(position >= workspace[0] + margin) and np.all(position <= workspace[1] - margin))
+
+
 def object_box(workspace: np.ndarray) -> np.ndarray:
     """(2, 3) the object's box a workspace was grown from (the inverse of `workspace_bounds`)."""
     return np.asarray(workspace) - WORKSPACE_MARGIN
@@ -158,7 +163,7 @@ class ExplorationEnv(gym.Env):
         return None
 
     def _inside(self, pose: np.ndarray) -> bool:
-        return bool(np.all(pose[:3, 3] >= self.workspace[0] - 1e-9) and np.all(pose[:3, 3] <= self.workspace[1] + 1e-9))
+        return in_workspace(pose[:3, 3], self.workspace, margin=-1e-9)
 
     def _observe(self, reading: Reading) -> None:
         """Add a reading's points to the map and coverage; `new_points` holds the (M, 3) points in new voxels."""

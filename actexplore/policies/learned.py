@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from actexplore.env.actions import N_ACTIONS, TOUCH_RECOVERY, apply_action
+from actexplore.env.env import in_workspace
 from actexplore.env.state import tta_weights
 from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.lookahead import SurfaceLookahead
@@ -183,8 +184,8 @@ class LearnedPolicy(Policy):
         if self.feasible_only:
             feasible = np.array([(key, a) not in self.refused for a in range(N_ACTIONS)])
             if "workspace" in info:
-                low, high = np.asarray(info["workspace"])
-                feasible &= [bool(np.all(n[:3, 3] >= low) and np.all(n[:3, 3] <= high)) for n in nexts]
+                workspace = np.asarray(info["workspace"])
+                feasible &= [in_workspace(n[:3, 3], workspace) for n in nexts]
             if feasible.any():
                 probs = np.where(feasible, probs + 1e-12, 0.0)
         if self.novelty_tilt > 0 and info.get("touching"):  # out of contact the footprint is in free space: all "new"

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from actexplore.env.actions import FORWARD, apply_action
-from actexplore.env.env import object_box
+from actexplore.env.env import in_workspace, object_box
 from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.memory import VoxelMap
 from actexplore.sim.sensor import GEL_CENTRE, HOUSING
@@ -241,7 +241,7 @@ class ProbeNavigator(Policy):
         if obstacles.query(body.reshape(-1, 3), distance_upper_bound=CLEARANCE)[0].min() < CLEARANCE:
             return False
         origin = end - pose[:3, :3] @ GEL_CENTRE
-        return bool(np.all(origin >= workspace[0] + 0.005) and np.all(origin <= workspace[1] - 0.005))
+        return in_workspace(origin, workspace, margin=0.005)
 
     def _path(self, pose, gel, goal, obstacles, shell, workspace) -> list[np.ndarray] | None:
         """Gel-centre waypoints from `gel` (lifted) to `goal`: straight if clear, else the shortest
@@ -304,8 +304,7 @@ class ProbeNavigator(Policy):
 
     def _leaves(self, pose: np.ndarray, action: int, workspace: np.ndarray) -> bool:
         """`action` would take the sensor origin out of the (2, 3) workspace, m."""
-        moved = apply_action(pose, action, self.step, self.turn_step)[:3, 3]
-        return bool(np.any(moved < workspace[0]) or np.any(moved > workspace[1]))
+        return not in_workspace(apply_action(pose, action, self.step, self.turn_step)[:3, 3], workspace)
 
     def _towards(self, pose: np.ndarray, target: np.ndarray, workspace: np.ndarray) -> int | None:
         """The translation that brings the gel centre nearest to `target`, None when within half a step."""
@@ -313,7 +312,7 @@ class ProbeNavigator(Policy):
         best, best_gain = None, self.step / 2
         for a in TRANSLATIONS:
             moved = apply_action(pose, a, self.step, self.turn_step)[:3, 3]
-            if np.any(moved < workspace[0] + 0.002) or np.any(moved > workspace[1] - 0.002):
+            if not in_workspace(moved, workspace, margin=0.002):
                 continue
             gain = np.linalg.norm(target - gel) - np.linalg.norm(target - (gel + moved - pose[:3, 3]))
             if gain > best_gain:
