@@ -1,6 +1,5 @@
 """The benchmark scripts the docs judge candidates with: the paired comparison and the reachable-surface estimate."""
 
-import csv
 import importlib.util
 import subprocess
 import sys
@@ -8,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from actexplore.evaluate import COLUMNS, mean_ci
+from actexplore.evaluate import _write_rows, mean_ci
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
@@ -20,14 +19,12 @@ def _script(name: str):
     return module
 
 
-def _results(path: Path, policy: str, ious: dict[tuple[str, int], float]) -> Path:
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, COLUMNS)
-        writer.writeheader()
-        for (obj, seed), iou in ious.items():
-            writer.writerow(dict(object=obj, policy=policy, seed=seed, iou=iou, chamfer_cm=0.1, steps_to_90="",
-                                 steps=100, wall_s=1.0))
-    return path
+def _results(out: Path, policy: str, ious: dict[tuple[str, int], float]) -> Path:
+    """`out`/results.csv as `actexplore evaluate` writes it, one episode per (object, seed): final IoU."""
+    out.mkdir()
+    _write_rows([dict(object=obj, policy=policy, seed=seed, iou=iou, chamfer_cm=0.1, steps_to_90=None, steps=100, wall_s=1.0)
+                 for (obj, seed), iou in ious.items()], out)
+    return out / "results.csv"
 
 
 def _paired(*paths: Path) -> subprocess.CompletedProcess:
@@ -35,8 +32,8 @@ def _paired(*paths: Path) -> subprocess.CompletedProcess:
 
 
 def test_paired_compares_only_the_shared_episodes(tmp_path):
-    base = _results(tmp_path / "base.csv", "a", {("cube", 0): 0.80, ("cube", 1): 0.90, ("sphere", 0): 0.70, ("sphere", 9): 0.10})
-    cand = _results(tmp_path / "cand.csv", "b", {("cube", 0): 0.85, ("cube", 1): 0.88, ("sphere", 0): 0.90, ("cube", 7): 1.0})
+    base = _results(tmp_path / "base", "a", {("cube", 0): 0.80, ("cube", 1): 0.90, ("sphere", 0): 0.70, ("sphere", 9): 0.10})
+    cand = _results(tmp_path / "cand", "b", {("cube", 0): 0.85, ("cube", 1): 0.88, ("sphere", 0): 0.90, ("cube", 7): 1.0})
     done = _paired(base, cand)
     assert done.returncode == 0, done.stderr
     gain, half = mean_ci([5.0, -2.0, 20.0])
@@ -46,8 +43,8 @@ def test_paired_compares_only_the_shared_episodes(tmp_path):
 
 
 def test_paired_names_a_missing_file_and_runs_with_nothing_in_common(tmp_path):
-    base = _results(tmp_path / "base.csv", "a", {("cube", 0): 0.8})
-    other = _results(tmp_path / "other.csv", "b", {("cube", 1): 0.9})
+    base = _results(tmp_path / "base", "a", {("cube", 0): 0.8})
+    other = _results(tmp_path / "other", "b", {("cube", 1): 0.9})
     missing = _paired(base, tmp_path / "nope.csv")
     assert missing.returncode != 0 and "nope.csv" in missing.stderr
     apart = _paired(base, other)
