@@ -6,8 +6,8 @@ superquadrics (90-450 cm^2), eight seeded random composites, a trunk with one or
 (370-600 cm^2, non-convex), and twelve `tilted-i`: the box and the five primitives, each in two
 seeded random orientations. `VALIDATION_SHAPES` are never trained on: they are where choices
 about the policies (heuristic rules, recipes) are checked, so that nothing is tuned on the
-evaluation objects (unseen YCB). They are sized like YCB objects (150-670 cm^2); four of the first nine are non-convex, and six `necked-i`
-join two bodies by a narrow neck.
+evaluation objects (unseen YCB). They are sized like YCB objects (about 150-670 cm^2); four of
+the first nine are non-convex, and twelve `necked-i` join two bodies by a narrow neck.
 """
 
 from __future__ import annotations
@@ -167,8 +167,8 @@ VALIDATION_SHAPES: dict[str, Callable[[], trimesh.Trimesh]] = {
     "t-bar": lambda: _prism(["#######", "..#....", "..#....", "..#....", "..#...."], 0.02, 0.03),
     "c-frame": lambda: _prism(["####", "#...", "#...", "####"], 0.025, 0.025),
     "vase": _vase,
-    # two large bodies past a narrow neck (450-670 cm^2, 13-20 cm tall): the far part a slow explorer never reaches
-    **{f"necked-{i}": partial(necked_mesh, i) for i in range(6)},
+    # two large bodies past a narrow neck (about 450-670 cm^2, 13-20 cm tall): the far part a slow explorer never reaches
+    **{f"necked-{i}": partial(necked_mesh, i) for i in range(12)},
 }
 ALL_SHAPES = {**SHAPES, **VALIDATION_SHAPES}
 
