@@ -39,7 +39,8 @@ def test_composites_are_one_body_joining_their_parts():
 
 
 def test_necked_shapes_are_one_body_with_a_narrow_neck():
-    for i in range(12):
+    necked = [name for name in VALIDATION_SHAPES if name.startswith("necked-")]  # every registered one
+    for i in range(len(necked)):
         bodies, mesh = necked_parts(i)[1:], necked_mesh(i)  # both unplaced
         assert len(mesh.split(only_watertight=False)) == 1 and max(mesh.extents) <= 0.21
         # a horizontal cut through the middle of the neck's free stretch is far narrower than a cut through either body
