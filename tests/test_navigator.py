@@ -57,6 +57,22 @@ class PressOrRecover(Policy):
         return [first] + [a for a in range(13) if a != first]
 
 
+class TiltThenWiggle(Policy):
+    """An explorer that turns the gel once about its y axis (-ry) and then only slides +y and -y in turn: on
+    `necked-8`, whose start is on the neck between its two bodies, that turn wedges the housing so that it cannot
+    back off along the gel normal."""
+
+    name = "tilt-then-wiggle"
+
+    def reset(self):
+        self.moves = 0
+
+    def rank(self, obs, info):
+        first = 9 if self.moves == 0 else 2 + self.moves % 2  # -ry, then +y, -y, +y, ...
+        self.moves += 1
+        return [first] + [a for a in range(13) if a != first]
+
+
 def test_probe_lines_skip_the_explored_side_of_the_box():
     """Lines whose first 20 mm inside the box pass near observed points are left out; the rest enter the box."""
     from scipy.spatial import cKDTree
@@ -130,6 +146,34 @@ def test_a_flight_from_the_edge_of_the_workspace_stays_in_it():
             break
     assert not info["left_workspace"] and env.steps == 300
     assert policy.flights >= 1 and touches_after_flights >= 1
+
+
+def test_a_wedged_flight_shifts_until_its_lift_backs_out():
+    """Wedged on `necked-8`'s neck (the lift, backing off along the gel normal, is refused), a flight tries the
+    other moves but forward and back until one is taken, lifts out and reaches surface the explorer alone never
+    leaves the neck for."""
+    from actexplore.policies.navigator import UNJAM
+    from actexplore.shapes import shape
+
+    ious = {}
+    for name, policy in [("alone", TiltThenWiggle()), ("navigated", ProbeNavigator(TiltThenWiggle(), stall_steps=20))]:
+        env = ExplorationEnv(shape("necked-8"), iou_stop=None, horizon=300)
+        obs, info = env.reset(seed=0)
+        policy.reset()
+        start, shifts = np.asarray(info["pose"])[:3, 3], 0
+        for _ in range(300):
+            obs, _, term, trunc, info = env.step(policy.act(obs, info))
+            if name == "navigated":
+                shifts = max(shifts, len(UNJAM) - len(policy.unjam))  # moves a flight took to get out
+            if term or trunc:
+                break
+        ious[name] = info["iou"]
+        moved = np.linalg.norm(np.asarray(info["pose"])[:3, 3] - start)
+        if name == "alone":
+            assert moved < 0.01  # wedged where it turned
+        else:
+            assert policy.flights >= 1 and shifts >= 1 and moved > 0.02
+    assert ious["navigated"] > 1.5 * ious["alone"]
 
 
 def test_face_flights_enter_the_object_box_through_unreached_faces_only():

@@ -11,7 +11,9 @@ arrived over the last `stall_steps` steps, the navigator takes over for one flig
    - box lines: straight lines into the object's box (26 directions, on a 12 mm grid of offsets) whose
      first 20 mm inside the box (all, if shorter) pass no observed point within 10 mm: what they meet is
      new surface, or space;
-2. lift: back off along the gel normal until contact is lost;
+2. lift: back off along the gel normal until contact is lost. A lift the world refuses (the housing wedged, say
+   between two bodies) is retried after each of the other moves but forward and back in turn (UNJAM, each once
+   per flight) until the world takes one and the lift backs out;
 3. travel: move the gel centre to the line's start (a box line's is 25 mm outside the object's box),
    along a path that keeps the sensor clear of the observed points (straight, else through the
    corners, edge and face centres of that grown box);
@@ -69,6 +71,7 @@ NAV_SUFFIX, FLY_SUFFIX, FACE_SUFFIX = "+nav", "+fly", "+face"
 TRANSLATIONS, ROTATIONS = range(0, 6), range(6, 12)
 # after a refused press: tilt the gel 15 degrees each way about its y and z axes, pressing twice at each
 FEEL = (8, 0, 0, 9, 9, 0, 0, 8, 10, 0, 0, 11, 11, 0, 0)
+UNJAM = (2, 3, 4, 5, 6, 7, 8, 9, 10, 11)  # after a refused lift: each other move but forward and back, once per flight
 _DIRECTIONS = np.array([o for o in product((-1, 0, 1), repeat=3) if any(o)], dtype=float)
 _DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
 # sensor sample points for clearance checks (sensor frame): gel corners and housing corners
@@ -116,10 +119,12 @@ class ProbeNavigator(Policy):
         self.recent = deque(maxlen=self.stall_steps)  # new points per step
         self.window = deque(maxlen=self.face_window)  # new points per step, not restarted by flights (`to_faces`)
         self.tried: list[np.ndarray] = []
-        # remaining flight phases: ("lift",), ("travel", [gel points]), ("turn", d), ("press", steps), ("feel", [actions])
+        # remaining flight phases: ("lift",), ("shift", action), ("travel", [gel points]), ("turn", d), ("press", steps),
+        # ("feel", [actions])
         self.plan: list = []
         self.flight_steps = 0
         self.flights = 0
+        self.unjam: list[int] = []  # the moves this flight has left to free a housing its lift cannot back out
         self.lost = 0  # steps in a row out of contact
         self.face_flights = np.zeros((2, 3), dtype=int)  # flights through each face of the object's box: (low / high side, axis)
 
@@ -227,6 +232,7 @@ class ProbeNavigator(Policy):
             self.plan = [("lift",), ("travel", path), ("turn", directions[i]), ("travel", [starts[i]]), ("press", press)]
             self.flight_steps = 0
             self.flights += 1
+            self.unjam = list(UNJAM)
             return True
         return False
 
@@ -290,6 +296,10 @@ class ProbeNavigator(Policy):
                 if action is not None:
                     return action
                 self.plan.pop(0)
+            elif phase[0] == "shift":
+                self.plan.pop(0)
+                if not self._leaves(pose, phase[1], workspace):
+                    return phase[1]
             elif phase[0] == "press":
                 if info.get("touching") or phase[1] <= 0:
                     break
@@ -361,6 +371,8 @@ class ProbeNavigator(Policy):
                 while queue and queue[0] == FORWARD:  # the rest of a refused press
                     queue.pop(0)
                 self.plan = [("feel", queue)]
+            elif info.get("refused") and phase[0] == "lift" and self.unjam:  # wedged: shift, then back off again
+                self.plan.insert(0, ("shift", self.unjam.pop(0)))
             elif info.get("refused") or found_surface or self.flight_steps > self.max_flight:
                 self.plan = []
         elif self._flight_due(workspace):
