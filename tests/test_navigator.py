@@ -5,9 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from actexplore.env import ExplorationEnv
-from actexplore.env.actions import FORWARD, TOUCH_RECOVERY, apply_action
+from actexplore.env.actions import FORWARD, N_ACTIONS, TOUCH_RECOVERY, apply_action
 from actexplore.policies import ProbeNavigator, load_policy, policy_state
 from actexplore.policies.base import Policy
+
+
+def first_then_rest(first: int) -> list[int]:
+    """A ranking of all N_ACTIONS actions with `first` first."""
+    return [first] + [a for a in range(N_ACTIONS) if a != first]
 
 
 class PressOnly(Policy):
@@ -16,7 +21,7 @@ class PressOnly(Policy):
     name = "press-only"
 
     def rank(self, obs, info):
-        return [FORWARD] + [a for a in range(13) if a != FORWARD]
+        return first_then_rest(FORWARD)
 
 
 class TouchAndLeave(Policy):
@@ -30,7 +35,7 @@ class TouchAndLeave(Policy):
     def rank(self, obs, info):
         self.touched = self.touched or bool(info.get("touching"))
         first = 1 if self.touched else FORWARD  # 1: -x, back along the gel normal
-        return [first] + [a for a in range(13) if a != first]
+        return first_then_rest(first)
 
 
 class BackToTheEdge(Policy):
@@ -43,7 +48,7 @@ class BackToTheEdge(Policy):
         low, high = np.asarray(info["workspace"])
         back = apply_action(np.asarray(info["pose"]), 1, info["translation_step"], info["rotation_step"])[:3, 3]
         first = 1 if np.all(back >= low) and np.all(back <= high) else 6  # 1: -x, back along the gel normal; 6: +rx
-        return [first] + [a for a in range(13) if a != first]
+        return first_then_rest(first)
 
 
 class PressOrRecover(Policy):
@@ -54,7 +59,7 @@ class PressOrRecover(Policy):
 
     def rank(self, obs, info):
         first = FORWARD if info.get("touching") else TOUCH_RECOVERY
-        return [first] + [a for a in range(13) if a != first]
+        return first_then_rest(first)
 
 
 class TiltThenWiggle(Policy):
@@ -70,7 +75,7 @@ class TiltThenWiggle(Policy):
     def rank(self, obs, info):
         first = 9 if self.moves == 0 else 2 + self.moves % 2  # -ry, then +y, -y, +y, ...
         self.moves += 1
-        return [first] + [a for a in range(13) if a != first]
+        return first_then_rest(first)
 
 
 def test_probe_lines_skip_the_explored_side_of_the_box():

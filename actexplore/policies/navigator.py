@@ -44,7 +44,7 @@ from itertools import product
 import numpy as np
 from scipy.spatial import cKDTree
 
-from actexplore.env.actions import FORWARD, apply_action
+from actexplore.env.actions import FORWARD, apply_action, opposite
 from actexplore.env.env import in_workspace, object_box
 from actexplore.policies.base import Policy, step_sizes
 from actexplore.policies.memory import VoxelMap
@@ -71,7 +71,8 @@ NAV_SUFFIX, FLY_SUFFIX, FACE_SUFFIX = "+nav", "+fly", "+face"
 TRANSLATIONS, ROTATIONS = range(0, 6), range(6, 12)
 # after a refused press: tilt the gel 15 degrees each way about its y and z axes, pressing twice at each
 FEEL = (8, 0, 0, 9, 9, 0, 0, 8, 10, 0, 0, 11, 11, 0, 0)
-UNJAM = (2, 3, 4, 5, 6, 7, 8, 9, 10, 11)  # after a refused lift: each other move but forward and back, once per flight
+# after a refused lift: each other move but forward and back, once per flight
+UNJAM = tuple(a for a in (*TRANSLATIONS, *ROTATIONS) if a not in (FORWARD, opposite(FORWARD)))
 _DIRECTIONS = np.array([o for o in product((-1, 0, 1), repeat=3) if any(o)], dtype=float)
 _DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
 # sensor sample points for clearance checks (sensor frame): gel corners and housing corners
