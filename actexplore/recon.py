@@ -41,14 +41,22 @@ class PointMap:
         """(N, 3) unit directions from each point towards the sensor that touched it."""
         return self._towards_sensor[: self.size]
 
+    def _fresh(self, points: np.ndarray) -> tuple[list[int], np.ndarray]:
+        """Indices into (N, 3) `points` of the first point in each voxel the map does not hold, and the (N,) voxel keys."""
+        cells = np.floor(points / self.voxel_size).astype(np.int64) + (1 << 20)
+        keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+        unique, first = np.unique(keys, return_index=True)
+        return [i for key, i in zip(unique.tolist(), first.tolist()) if key not in self._keys], keys
+
+    def unseen(self, points: np.ndarray) -> np.ndarray:
+        """The (M, 3) of (N, 3) `points` that `add` would keep: the first in each voxel not in the map yet."""
+        return points[self._fresh(points)[0]] if len(points) else points
+
     def add(self, points: np.ndarray, towards_sensor: np.ndarray) -> np.ndarray:
         """Add (N, 3) points seen with one (3,) sensor-ward direction; returns the (M, 3) points in new voxels."""
         if len(points) == 0:
             return points
-        cells = np.floor(points / self.voxel_size).astype(np.int64) + (1 << 20)
-        keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
-        unique, first = np.unique(keys, return_index=True)
-        fresh = [i for key, i in zip(unique.tolist(), first.tolist()) if key not in self._keys]
+        fresh, keys = self._fresh(points)
         if not fresh:
             return points[:0]
         self._keys.update(keys[fresh].tolist())

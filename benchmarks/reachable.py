@@ -32,7 +32,7 @@ MAX_TILT = np.radians(75)  # between the gel's normal and the surface normal
 PRESS = 0.001  # m the point is pressed into the gel
 
 
-def _random_poses(point: np.ndarray, normal: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+def random_poses(point: np.ndarray, normal: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """(count, 4, 4) sensor poses whose gel lies over `point` (m), facing the surface of outward `normal`."""
     from actexplore.sim.sensor import GEL_CENTRE, GEL_HEIGHT, GEL_WIDTH
 
@@ -105,7 +105,7 @@ def reachable_rows(args: tuple[str, int, int, int, str | None, int, int], ticks=
             normals = spec.mesh.face_normals[cKDTree(spec.mesh.triangles_center).query(chosen)[1]]  # nearest face's
             found = 0
             for point, normal in zip(chosen, normals):
-                for pose in _random_poses(point, normal, poses, rng):
+                for pose in random_poses(point, normal, poses, rng):
                     reading = world.move_to(pose)
                     if not reading.refused and len(reading.points) and cKDTree(reading.points).query(point)[0] <= DELTA:
                         found += 1

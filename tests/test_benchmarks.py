@@ -1,10 +1,11 @@
-"""The benchmark scripts the docs judge candidates with: the paired comparison and the reachable-surface estimate."""
+"""The benchmark scripts the docs judge candidates with: the paired comparison, the reachable-surface estimate and the greedy oracle."""
 
 import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from actexplore.evaluate import _write_rows, mean_ci
@@ -64,3 +65,41 @@ def test_wilson_interval_brackets_the_share():
     assert low == pytest.approx(0.7225, abs=1e-3) and high == pytest.approx(1.0)
     low, high = reachable.wilson_interval(5, 10)
     assert low < 0.5 < high and low + high == pytest.approx(1.0)
+
+
+def test_the_oracle_predicts_what_each_move_covers_and_changes_nothing_by_trying():
+    """The oracle's tries leave the episode as it was, and a move covers exactly what the oracle predicted."""
+    from actexplore.env import ExplorationEnv
+
+    oracle = _script("oracle")
+    env = ExplorationEnv("sphere", iou_stop=None, horizon=100)
+    env.reset(seed=0)
+    moved = 0
+    for action in [2, 4, 8, 3, 5, 9] * 4:
+        pose, covered, last = env.pose.copy(), env.coverage.n_covered, env.world._last
+        gains = oracle.move_gains(env)
+        assert (env.pose == pose).all() and env.coverage.n_covered == covered and env.world._last is last
+        env.step(action)
+        assert env.coverage.n_covered - covered == gains[action]
+        moved += gains[action] > 0
+    assert moved > 0
+    env.close()
+
+
+def test_the_oracle_covers_a_sphere_and_charges_its_flights():
+    oracle = _script("oracle")
+    episode = oracle.oracle_episode(("sphere", 0, 600, 100))
+    curve = episode["curve"]
+    assert len(curve) == 601 and (np.diff(curve) >= 0).all()
+    assert curve[-1] > 0.95  # a 6 cm sphere has no surface out of the gel's reach
+    assert episode["flights"] > 0 and episode["flying"] >= episode["flights"] and episode["ran"] <= 600
+
+
+def test_a_flight_costs_the_straight_path_in_moves():
+    from actexplore.pose import axis_rotation, make_pose
+
+    oracle = _script("oracle")
+    start = make_pose(np.eye(3), np.zeros(3))
+    end = make_pose(axis_rotation(2, np.radians(40)), np.array([0.0, 0.01, 0.0]))
+    assert oracle.flight_cost(start, end, 0.004, np.radians(15)) == 3 + 3
+    assert oracle.flight_cost(start, start, 0.004, np.radians(15)) == 1
