@@ -24,14 +24,23 @@ class SurfaceCoverage:
         self.covered[:] = False
         self.n_covered = 0
 
+    def _near(self, points: np.ndarray) -> np.ndarray:
+        """Indices (with repeats) of the GT points within delta of the (N, 3) `points`."""
+        if not len(points):
+            return np.empty(0, dtype=np.intp)
+        hits = self.tree.query_ball_point(points, self.delta, return_sorted=False)
+        return np.fromiter((i for near in hits for i in near), dtype=np.intp)
+
+    def gain(self, new_points: np.ndarray) -> int:
+        """How many uncovered GT points `add` would mark for the (N, 3) new observed points; marks none."""
+        return int(np.count_nonzero(~self.covered[np.unique(self._near(new_points))]))
+
     def add(self, new_points: np.ndarray) -> float:
         """Mark GT points near the (N, 3) new observed points; returns the IoU, 0..1."""
-        if len(new_points):
-            hits = self.tree.query_ball_point(new_points, self.delta, return_sorted=False)
-            idx = np.fromiter((i for near in hits for i in near), dtype=np.intp)
-            if len(idx):
-                self.covered[idx] = True
-                self.n_covered = int(np.count_nonzero(self.covered))
+        idx = self._near(new_points)
+        if len(idx):
+            self.covered[idx] = True
+            self.n_covered = int(np.count_nonzero(self.covered))
         return self.iou
 
     @property

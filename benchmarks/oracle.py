@@ -3,7 +3,7 @@
     python benchmarks/oracle.py --objects drill,clamp --seeds 5 --steps 5000 [--poses 300] [--workers 2]
 
 From the episode's first touch (P_0, as in evaluation), before each move the oracle tries all 12 moves in the
-true world (`SimWorld.move_to`: the gel's compliance and its refusals) and takes the one whose reading covers
+true world (`SimWorld.reading_at`: the gel's compliance and its refusals) and takes the one whose reading covers
 the most ground-truth points not yet covered. Where no move covers any, it flies: from the uncovered points
 nearest the gel outwards, it draws `--poses` random poses per point that put the point under the gel (as
 `reachable.py` does) and jumps to the cheapest one that the world accepts and whose reading covers new points,
@@ -35,7 +35,7 @@ import numpy as np
 
 sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parent.parent)]
 
-from reachable import random_poses  # noqa: E402
+from reachable import random_poses, surface_normals  # noqa: E402
 
 from actexplore.env.actions import TOUCH_RECOVERY, apply_action  # noqa: E402
 from actexplore.env.env import in_workspace  # noqa: E402
@@ -43,23 +43,18 @@ from actexplore.sim.sensor import GEL_CENTRE  # noqa: E402
 
 def new_coverage(env, reading) -> int:
     """Uncovered ground-truth points that `reading` would cover in `env` (as the env's own update would count)."""
-    coverage = env.coverage
-    near = coverage.tree.query_ball_point(env.point_map.unseen(reading.points), coverage.delta, return_sorted=False)
-    hit = np.unique(np.fromiter((i for points in near for i in points), dtype=np.intp))
-    return int(np.count_nonzero(~coverage.covered[hit]))
+    return env.coverage.gain(env.point_map.unseen(reading.points))
 
 
 def move_gains(env) -> np.ndarray:
     """(12,) uncovered ground-truth points each move's reading would cover; -1 for a move out of the workspace.
     Leaves `env`'s world, pose and coverage as they were."""
-    world = env.world
-    last = world._last  # the world answers a refused move with its last reading: put it back after the tries
     gains = np.full(TOUCH_RECOVERY, -1)
     for action in range(TOUCH_RECOVERY):
-        reading = world.move_to(apply_action(env.pose, action, env.config.translation_step, env.config.rotation_step))
+        pose = apply_action(env.pose, action, env.config.translation_step, env.config.rotation_step)
+        reading = env.world.reading_at(pose)
         if in_workspace(reading.pose[:3, 3], env.workspace):
             gains[action] = 0 if reading.refused else new_coverage(env, reading)
-    world._last = last
     return gains
 
 
@@ -74,8 +69,7 @@ def find_flight(env, normals: np.ndarray, given_up: np.ndarray, poses: int, rng:
     """The cheapest (4, 4) pose the world accepts whose reading covers new points, searched from the uncovered points
     nearest the gel outwards; marks the points whose search fails (and those within delta of them) in `given_up`.
     None: every uncovered point is given up."""
-    world, coverage = env.world, env.coverage
-    last = world._last
+    coverage = env.coverage
     gel = env.pose[:3, :3] @ GEL_CENTRE + env.pose[:3, 3]
     candidates = np.flatnonzero(~coverage.covered & ~given_up)
     nearest = candidates[np.argsort(np.linalg.norm(coverage.gt_points[candidates] - gel, axis=1))]
@@ -87,12 +81,10 @@ def find_flight(env, normals: np.ndarray, given_up: np.ndarray, poses: int, rng:
         for pose in tries[np.argsort(costs, kind="stable")]:  # the cheapest first
             if not in_workspace(pose[:3, 3], env.workspace):
                 continue
-            reading = world.move_to(pose)
+            reading = env.world.reading_at(pose)
             if not reading.refused and in_workspace(reading.pose[:3, 3], env.workspace) and new_coverage(env, reading):
-                world._last = last
                 return pose
         given_up[coverage.tree.query_ball_point(coverage.gt_points[index], coverage.delta)] = True
-    world._last = last
     return None
 
 
@@ -100,8 +92,6 @@ def oracle_episode(job: tuple, ticks=None) -> dict:
     """One episode of `job` = (object, seed, steps, poses); puts the steps done on the `ticks` queue (if given).
     Returns the per-step IoU curve (index 0 is P_0), the steps run (fewer than `steps` where every uncovered point
     was given up), the steps spent flying and the flights."""
-    from scipy.spatial import cKDTree
-
     from actexplore.env import ExplorationEnv
     from actexplore.shapes import load_shape_or_object
 
@@ -112,7 +102,7 @@ def oracle_episode(job: tuple, ticks=None) -> dict:
     flying = flights = 0
     try:
         env.reset(seed=seed)
-        normals = spec.mesh.face_normals[cKDTree(spec.mesh.triangles_center).query(env.coverage.gt_points)[1]]
+        normals = surface_normals(spec, env.coverage.gt_points)
         given_up = np.zeros(len(normals), dtype=bool)
         curve = [env.coverage.iou]
         while len(curve) <= steps:
@@ -127,7 +117,7 @@ def oracle_episode(job: tuple, ticks=None) -> dict:
                     break
                 cost = flight_cost(env.pose, pose, env.config.translation_step, env.config.rotation_step)
                 reading = env.world.move_to(pose)
-                env.coverage.add(env.point_map.add(reading.points, -reading.pose[:3, 0]))
+                env._observe(reading)  # the env's own map and coverage update, as after a step
                 env.pose = reading.pose
                 curve += [curve[-1]] * (cost - 1) + [env.coverage.iou]
                 flying, flights = flying + cost, flights + 1

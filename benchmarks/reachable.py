@@ -57,6 +57,13 @@ def random_poses(point: np.ndarray, normal: np.ndarray, count: int, rng: np.rand
     return poses
 
 
+def surface_normals(spec, points: np.ndarray) -> np.ndarray:
+    """(N, 3) outward normals of `spec`'s mesh at (N, 3) surface points: the nearest face's."""
+    from scipy.spatial import cKDTree
+
+    return spec.mesh.face_normals[cKDTree(spec.mesh.triangles_center).query(points)[1]]
+
+
 def missed_mask(spec, policy: str, episodes: int, steps: int) -> np.ndarray:
     """(N,) True for the ground-truth points that no episode of `policy` (seeds 0..episodes-1) covered."""
     from actexplore.env import ExplorationEnv
@@ -102,7 +109,7 @@ def reachable_rows(args: tuple[str, int, int, int, str | None, int, int], ticks=
     try:
         for label, pool in pools.items():
             chosen = spec.gt_points[rng.choice(pool, size=min(points, len(pool)), replace=False)]
-            normals = spec.mesh.face_normals[cKDTree(spec.mesh.triangles_center).query(chosen)[1]]  # nearest face's
+            normals = surface_normals(spec, chosen)
             found = 0
             for point, normal in zip(chosen, normals):
                 for pose in random_poses(point, normal, poses, rng):

@@ -75,6 +75,13 @@ class SimWorld:
 
     def move_to(self, pose: np.ndarray) -> Reading:
         """Reach `pose`, backed off along the gel normal to at most Z_RANGE indentation; refuse a housing collision."""
+        reading = self.reading_at(pose)
+        if not reading.refused:
+            self._last = reading
+        return reading
+
+    def reading_at(self, pose: np.ndarray) -> Reading:
+        """The reading `move_to(pose)` would return, without moving the sensor there."""
         push = self.sensor.indentation(pose)
         deepest = float(push.max())
         if deepest > Z_RANGE:
@@ -86,8 +93,7 @@ class SimWorld:
             return self._refuse()
         depth = self.sensor.depth_image(push)
         points = self.sensor.contact_points(pose, depth)
-        self._last = Reading(pose, depth, points, float(np.count_nonzero(depth)) / depth.size)
-        return self._last
+        return Reading(pose, depth, points, float(np.count_nonzero(depth)) / depth.size)
 
     def _refuse(self) -> Reading:
         if self._last is None:
